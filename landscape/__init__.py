@@ -1,0 +1,19 @@
+"""Random energy landscapes: data and seeded generators, no dynamics.
+
+>>> import landscape
+>>> ls = landscape.sinai(10_000, step=1.0, seed=7)
+>>> ls.density(ls.v_mean)
+0.0
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .core import BOUNDARIES, ENERGY_UNITS, Landscape
+from .generators import INCREMENTS, sinai
+
+try:
+    __version__ = version("mesocompaction")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0+unknown"
+
+__all__ = ["Landscape", "sinai", "BOUNDARIES", "INCREMENTS", "ENERGY_UNITS", "__version__"]

@@ -1,0 +1,54 @@
+"""One seed argument everywhere: ``int | numpy.random.SeedSequence | None``.
+
+Streams derive from identity, never from call order: a consumer asks for the
+stream of a named child (a walker, a realization, a scan point) through
+``SeedSequence.spawn_key``-style keys, so adding children leaves the others
+unchanged.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+__all__ = ["as_seed_sequence", "seed_entropy", "child_key"]
+
+
+def as_seed_sequence(seed, *, name: str = "seed") -> np.random.SeedSequence:
+    """Normalise ``seed`` (``int >= 0``, ``SeedSequence`` or ``None``) to a ``SeedSequence``.
+
+    ``None`` draws fresh entropy from the operating system.
+
+    >>> as_seed_sequence(42).entropy
+    42
+    """
+    if isinstance(seed, np.random.SeedSequence):
+        return seed
+    if seed is None:
+        return np.random.SeedSequence()
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise TypeError(
+            f"{name} must be an int, a numpy.random.SeedSequence or None, got {seed!r} "
+            f"({type(seed).__name__})"
+        )
+    if seed < 0:
+        raise ValueError(f"{name} must be >= 0, got {seed}")
+    return np.random.SeedSequence(int(seed))
+
+
+def seed_entropy(seq: np.random.SeedSequence) -> str:
+    """The entropy of ``seq`` and its spawn key as a string (NetCDF-safe provenance)."""
+    if seq.spawn_key:
+        return f"{seq.entropy}:{'/'.join(str(k) for k in seq.spawn_key)}"
+    return str(seq.entropy)
+
+
+def child_key(seq: np.random.SeedSequence, *path: int) -> np.ndarray:
+    """Two ``uint64`` words identifying the child ``path`` of ``seq``.
+
+    The words are hashed from the seed's entropy, its spawn key and ``path``
+    by ``SeedSequence`` itself, so they depend only on identity.
+    """
+    child = np.random.SeedSequence(seq.entropy, spawn_key=tuple(seq.spawn_key) + tuple(int(p) for p in path))
+    return child.generate_state(2, dtype=np.uint64)

@@ -1,0 +1,25 @@
+"""Walkers on random energy landscapes: scenes, protocols, engines, results.
+
+>>> import landscape, montecarlo
+>>> scene = montecarlo.Scene(
+...     landscape=landscape.sinai(10_000, seed=1),
+...     walkers=1_000,
+...     protocol=montecarlo.Tapping(temperature=1.0, taps=10_000),
+...     samples=20,
+...     seed=42,
+... )
+>>> ds = montecarlo.run(scene, engine="metropolis")
+>>> ds.sizes["tap"]
+20
+"""
+
+from landscape import __version__
+
+from .engines import ENGINES, run
+from .protocols import PROTOCOLS, Stage, Tapping
+from .scene import DEFAULT_SAMPLES, OBSERVABLES, Scene, log_spaced_taps
+
+__all__ = [
+    "Scene", "Tapping", "Stage", "run", "ENGINES", "OBSERVABLES", "PROTOCOLS",
+    "DEFAULT_SAMPLES", "log_spaced_taps", "__version__",
+]

@@ -1,0 +1,25 @@
+"""Optional progress bars: tqdm when it is installed, silence when it is not."""
+
+from __future__ import annotations
+
+import contextlib
+
+
+class _Silent:
+    def update(self, n=1):
+        pass
+
+
+@contextlib.contextmanager
+def progress_bar(total: float, desc: str, enabled: bool, unit: str = "step"):
+    """A tqdm bar (the notebook widget in Jupyter) or a silent stand-in."""
+    if enabled:
+        try:
+            from tqdm.auto import tqdm
+        except ImportError:
+            enabled = False
+    if not enabled:
+        yield _Silent()
+        return
+    with tqdm(total=total, desc=desc, unit=unit, unit_scale=True, leave=False, dynamic_ncols=True) as bar:
+        yield bar

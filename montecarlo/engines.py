@@ -1,0 +1,170 @@
+"""``montecarlo.run``: one scene, one engine, one Dataset."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import xarray as xr
+
+from landscape.checks import check_choice
+from landscape.seeding import child_key
+
+from . import _kernels
+from ._progress import progress_bar
+from .results import build_dataset, merge_blocks
+from .scene import Scene
+
+__all__ = ["run", "ENGINES"]
+
+log = logging.getLogger(__name__)
+
+#: Walker-steps per kernel call: about 0.1 s of work, so progress moves and an
+#: interrupt is answered between calls. Splitting never changes the result.
+_CHUNK_WALKER_STEPS = 2 * 10**7
+
+
+def _segments(scene: Scene):
+    """Per stage: (temperature, steps[], record[]) and the step count of each sample.
+
+    A segment is a run of steps at one temperature ending either at a sample
+    (record = its index) or at the stage's end (record = -1).
+    """
+    sample_taps = scene.sample_taps
+    index = {t: j for j, t in enumerate(sample_taps)}
+    plan, sample_steps = [], [0] * len(sample_taps)
+    tap, step = 0, 0
+    if 0 in index:
+        plan.append((scene.protocol.stages()[0].temperature, [0], [index[0]]))
+    for stage in scene.protocol.stages():
+        steps, record = [], []
+        end = tap + stage.taps
+        cuts = [t for t in sample_taps if tap < t <= end]
+        for t in cuts + ([] if end in index else [end]):
+            steps.append((t - tap) * stage.steps_per_tap)
+            record.append(index.get(t, -1))
+            step += steps[-1]
+            tap = t
+            if record[-1] >= 0:
+                sample_steps[record[-1]] = step
+        plan.append((stage.temperature, steps, record))
+    return plan, sample_steps
+
+
+def _chunked(steps, record, max_steps):
+    """Split long segments into pieces of at most ``max_steps`` (recording only at the end)."""
+    out_steps, out_record = [], []
+    for n, r in zip(steps, record):
+        while n > max_steps:
+            out_steps.append(max_steps)
+            out_record.append(-1)
+            n -= max_steps
+        out_steps.append(n)
+        out_record.append(r)
+    return out_steps, out_record
+
+
+def _initial_state(scene: Scene):
+    state = np.empty((scene.walkers, 4), dtype=np.uint64)
+    _kernels.seed_walkers(child_key(scene.seed), 0, state)
+    positions = np.empty(scene.walkers, dtype=np.int64)
+    if isinstance(scene.start, str):  # "uniform": each walker's first draw
+        _kernels.draw_uniform_sites(state, scene.landscape.n_sites, positions)
+    else:
+        positions[:] = scene.start
+    return positions, state
+
+
+def _energy_scale(energy: np.ndarray) -> float:
+    """A power of two >= max|V| / 2, so scaled energies stay O(1) and exact."""
+    biggest = float(np.max(np.abs(energy)))
+    if biggest == 0.0:
+        return 1.0
+    return math.ldexp(1.0, math.frexp(biggest)[1] - 1)
+
+
+def _run_metropolis(scene: Scene, progress: bool) -> tuple[dict, list, dict]:
+    ls = scene.landscape
+    periodic = ls.boundary == "periodic"
+    n_samples = len(scene.sample_taps)
+    n_blocks = -(-scene.walkers // _kernels.BLOCK)
+    mean_acc = np.zeros((n_blocks, n_samples))
+    m2_acc = np.zeros((n_blocks, n_samples))
+    want_positions = "positions" in scene.observables
+    positions_out = np.empty((n_samples if want_positions else 0, scene.walkers), dtype=np.int64)
+    scale = _energy_scale(ls.energy)
+    positions, state = _initial_state(scene)
+    thresh = np.empty(2 * ls.n_sites, dtype=np.uint64)
+    plan, sample_steps = _segments(scene)
+    max_steps = max(1, _CHUNK_WALKER_STEPS // scene.walkers)
+    total = scene.walkers * sum(sum(steps) for _, steps, _ in plan)
+    with progress_bar(total, "metropolis", progress) as bar:
+        for temperature, steps, record in plan:
+            _kernels.metropolis_thresholds(ls.energy, temperature, periodic, thresh)
+            steps, record = _chunked(steps, record, max_steps)
+            for n, r in zip(steps, record):
+                _kernels.metropolis_advance(
+                    positions, state, thresh, periodic,
+                    np.array([n], dtype=np.int64), np.array([r], dtype=np.int64),
+                    ls.energy, 1.0 / scale, mean_acc, m2_acc, positions_out,
+                )
+                bar.update(n * scene.walkers)
+    counts = np.full(n_blocks, _kernels.BLOCK)
+    counts[-1] = scene.walkers - _kernels.BLOCK * (n_blocks - 1)
+    mean, var = merge_blocks(mean_acc, m2_acc, counts)
+    mean, var = mean * scale, var * scale * scale
+    data = {}
+    if "energy" in scene.observables:
+        data["energy"] = (("tap",), mean)
+        data["energy_var"] = (("tap",), var)
+    if "density" in scene.observables:
+        data["density"] = (("tap",), ls.density(mean))
+        data["density_var"] = (("tap",), var / (ls.v_mean - ls.v_min) ** 2)
+    if want_positions:
+        data["positions"] = (("tap", "walker"), positions_out)
+    return data, sample_steps, {}
+
+
+#: Engines by name. Each takes (scene, progress) and returns (data, sample_steps, attrs).
+ENGINES = {"metropolis": _run_metropolis}
+
+
+def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = None) -> xr.Dataset:
+    """Run ``scene`` with ``engine`` and return the observables as an ``xarray.Dataset``.
+
+    Parameters
+    ----------
+    scene : Scene
+    engine : str
+        One of ``ENGINES``: "metropolis" samples the chain step by step.
+    progress : bool or None
+        Show a progress bar (tqdm, if installed); None shows one when the run
+        has more than 1e9 walker-steps.
+
+    Returns
+    -------
+    xarray.Dataset
+        Coordinate ``tap`` (the sampled taps, 0 = initial state) and ``step``;
+        ``energy``/``energy_var``, ``density``/``density_var`` over ``tap``, and
+        ``positions`` over ``(tap, walker)``, as requested. Attrs record the
+        engine, seed entropy and the scene as JSON.
+
+    Examples
+    --------
+    >>> import landscape, montecarlo
+    >>> scene = montecarlo.Scene(landscape=landscape.sinai(1000, seed=1), walkers=1000,
+    ...                          protocol=montecarlo.Tapping(temperature=1.0, taps=100), seed=3)
+    >>> ds = montecarlo.run(scene)
+    >>> ds.density.dims, ds.attrs["engine"]
+    (('tap',), 'metropolis')
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a montecarlo.Scene, got {type(scene).__name__}")
+    check_choice("engine", engine, tuple(ENGINES))
+    if progress is None:
+        steps = sum(s.taps * s.steps_per_tap for s in scene.protocol.stages())
+        progress = scene.walkers * steps > 10**9
+    log.debug("running %s with engine %s", scene, engine)
+    data, sample_steps, attrs = ENGINES[engine](scene, bool(progress))
+    return build_dataset(scene, engine=engine, sample_steps=sample_steps, data=data, extra_attrs=attrs)

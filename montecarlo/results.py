@@ -1,0 +1,72 @@
+"""Building the result Dataset: fixed dimension names, units, provenance."""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+import landscape as _landscape
+from landscape import ENERGY_UNITS
+
+__all__ = ["VARIABLE_ATTRS", "build_dataset", "merge_blocks"]
+
+#: units and long_name of every variable and coordinate a run can produce.
+VARIABLE_ATTRS = {
+    "tap": {"units": "1", "long_name": "tap number"},
+    "step": {"units": "1", "long_name": "Monte Carlo steps since the start"},
+    "walker": {"units": "1", "long_name": "walker index"},
+    "temperature": {"units": ENERGY_UNITS, "long_name": "temperature (tap amplitude)"},
+    "energy": {"units": ENERGY_UNITS, "long_name": "mean energy of the walkers"},
+    "energy_var": {"units": f"{ENERGY_UNITS}^2", "long_name": "variance of the energy over the walkers"},
+    "density": {"units": "1", "long_name": "packing density nu = 1 - (E - v_min) / (v_mean - v_min)"},
+    "density_var": {"units": "1", "long_name": "variance of the per-walker density over the walkers"},
+    "positions": {"units": "site", "long_name": "walker position (site index)"},
+}
+
+
+def merge_blocks(mean_blocks: np.ndarray, m2_blocks: np.ndarray, counts: np.ndarray):
+    """Merge per-block Welford statistics (rows) in block order (Chan et al.).
+
+    Returns the overall mean and the population variance per column. The fixed
+    order makes the result independent of how blocks were spread over threads.
+    """
+    mean = mean_blocks[0].copy()
+    m2 = m2_blocks[0].copy()
+    n = float(counts[0])
+    for b in range(1, mean_blocks.shape[0]):
+        nb = float(counts[b])
+        total = n + nb
+        delta = mean_blocks[b] - mean
+        mean += delta * (nb / total)
+        m2 += m2_blocks[b] + delta * delta * (n * nb / total)
+        n = total
+    return mean, m2 / n
+
+
+def build_dataset(scene, *, engine: str, sample_steps, data: dict, extra_attrs: dict | None = None) -> xr.Dataset:
+    """The result of one run as an ``xarray.Dataset`` (see DESIGN.md, Results)."""
+    taps = np.asarray(scene.sample_taps, dtype=np.int64)
+    coords = {
+        "tap": ("tap", taps, VARIABLE_ATTRS["tap"]),
+        "step": ("tap", np.asarray(sample_steps, dtype=np.int64), VARIABLE_ATTRS["step"]),
+    }
+    stages = scene.protocol.stages()
+    if len({s.temperature for s in stages}) == 1:
+        coords["temperature"] = ((), stages[0].temperature, VARIABLE_ATTRS["temperature"])
+    variables = {}
+    for name, (dims, values) in data.items():
+        variables[name] = (dims, values, VARIABLE_ATTRS[name])
+        if "walker" in dims and "walker" not in coords:
+            coords["walker"] = ("walker", np.arange(scene.walkers, dtype=np.int64), VARIABLE_ATTRS["walker"])
+    attrs = {
+        "title": "Monte Carlo compaction run",
+        "software": "mesocompaction",
+        "version": _landscape.__version__,
+        "engine": engine,
+        "seed_entropy": scene.to_dict()["seed_entropy"],
+        "landscape_v_min": scene.landscape.v_min,
+        "landscape_v_mean": scene.landscape.v_mean,
+        "scene": scene.to_json(),
+    }
+    attrs.update(extra_attrs or {})
+    return xr.Dataset(variables, coords=coords, attrs=attrs)

@@ -1,0 +1,201 @@
+"""The ``Scene``: everything a run needs and nothing more."""
+
+from __future__ import annotations
+
+import json
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from landscape import Landscape
+from landscape.checks import check_integer, check_memory
+from landscape.seeding import as_seed_sequence, seed_entropy
+
+from ._kernels import BLOCK
+from .protocols import Tapping
+
+__all__ = ["Scene", "OBSERVABLES", "DEFAULT_SAMPLES", "log_spaced_taps"]
+
+#: Observables a scene can ask for, and the variables each one adds to the result.
+OBSERVABLES = {
+    "energy": ("energy", "energy_var"),
+    "density": ("density", "density_var"),
+    "positions": ("positions",),
+}
+#: Number of log-spaced sample taps when ``samples`` is not given.
+DEFAULT_SAMPLES = 50
+
+
+def log_spaced_taps(n: int, last: int) -> tuple[int, ...]:
+    """``n`` distinct taps from 0 to ``last`` (both included), log-spaced in between.
+
+    Each next tap is the nearest integer to the geometric progression that
+    still reaches ``last`` with the taps left, and at least one more than the
+    previous, so early taps are consecutive where the log grid is finer than 1.
+
+    >>> log_spaced_taps(6, 1000)
+    (0, 1, 6, 33, 182, 1000)
+    """
+    n = check_integer("samples", n, minimum=2, maximum=last + 1)
+    taps = [0, 1]
+    while len(taps) < n:
+        left = n - len(taps)
+        prev = taps[-1]
+        ratio = (last / prev) ** (1.0 / left)
+        taps.append(min(last - left + 1, max(prev + 1, round(prev * ratio))))
+    return tuple(taps)
+
+
+def _sample_taps(samples, last: int) -> tuple[int, ...]:
+    if samples is None:
+        return log_spaced_taps(min(DEFAULT_SAMPLES, last + 1), last)
+    if isinstance(samples, (int, np.integer)) and not isinstance(samples, bool):
+        if not 2 <= samples <= last + 1:
+            raise ValueError(f"samples must be between 2 and taps + 1 = {last + 1} when an int, got {samples}")
+        return log_spaced_taps(int(samples), last)
+    try:
+        taps = [check_integer("samples[]", t) for t in samples]
+    except TypeError as exc:
+        raise TypeError(f"samples must be an int or a sequence of integer taps: {exc}") from None
+    if not taps:
+        raise ValueError("samples must not be empty")
+    bad = [t for t in taps if not 0 <= t <= last]
+    if bad:
+        raise ValueError(f"samples must lie in 0..taps = 0..{last}, got {bad[:5]}")
+    if len(set(taps)) != len(taps):
+        raise ValueError(f"samples must be distinct taps, got duplicates in {taps[:10]}")
+    return tuple(sorted(taps))
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Scene:
+    """A Monte Carlo scene: landscape, walkers, protocol, observables, samples, seed.
+
+    Parameters
+    ----------
+    landscape : landscape.Landscape
+        The energy landscape the walkers explore.
+    walkers : int
+        Number of independent walkers, >= 1.
+    protocol : Tapping
+        The schedule of temperatures [epsilon] and taps.
+    start : "uniform", int or array of int
+        "uniform": every walker's site drawn uniformly and independently (the
+        loosest packing, E = v_mean on average); an int: every walker starts on
+        that site; an array of ``walkers`` sites: one per walker.
+    observables : sequence of str
+        Any of "energy", "density", "positions". Only these are accumulated.
+    samples : int, sequence of int or None
+        An int n: n distinct log-spaced taps including 0 and the last; a
+        sequence: those taps (0 = the initial state); None: 50 log-spaced taps
+        (or every tap if there are fewer).
+    seed : int, numpy.random.SeedSequence or None
+        None draws fresh entropy now, recorded in the scene, so a scene always
+        reruns identically.
+
+    Examples
+    --------
+    >>> import landscape
+    >>> scene = Scene(landscape=landscape.sinai(1000, seed=1), walkers=100,
+    ...               protocol=Tapping(temperature=1.0, taps=1000), samples=5, seed=2)
+    >>> scene.sample_taps
+    (0, 1, 6, 32, 1000)
+    """
+
+    landscape: Landscape
+    walkers: int
+    protocol: Tapping
+    start: object = "uniform"
+    observables: tuple = ("density", "energy")
+    samples: object = None
+    seed: object = None
+
+    def __post_init__(self):
+        if not isinstance(self.landscape, Landscape):
+            raise TypeError(f"landscape must be a landscape.Landscape, got {type(self.landscape).__name__}")
+        walkers = check_integer("walkers", self.walkers, minimum=1)
+        object.__setattr__(self, "walkers", walkers)
+        if not hasattr(self.protocol, "stages"):
+            raise TypeError(f"protocol must be a protocol object such as Tapping, got {type(self.protocol).__name__}")
+        object.__setattr__(self, "start", self._check_start(self.start, walkers))
+        object.__setattr__(self, "observables", self._check_observables(self.observables))
+        if self.landscape.is_flat and "density" in self.observables:
+            raise ValueError("observables: 'density' is undefined on a flat landscape (v_mean == v_min)")
+        object.__setattr__(self, "_sample_taps", _sample_taps(self.samples, self.protocol.total_taps))
+        object.__setattr__(self, "seed", as_seed_sequence(self.seed))
+        check_memory("this scene", self.memory_estimate())
+
+    def _check_start(self, start, walkers):
+        n = self.landscape.n_sites
+        if isinstance(start, str):
+            if start != "uniform":
+                raise ValueError(f"start must be 'uniform', a site or an array of sites, got {start!r}")
+            return start
+        if isinstance(start, (int, np.integer)) and not isinstance(start, bool):
+            if not 0 <= start < n:
+                raise ValueError(f"start must be a site in 0..{n - 1}, got {start}")
+            return int(start)
+        sites = np.asarray(start)
+        if sites.dtype.kind not in "iu":
+            raise TypeError(f"start must be 'uniform', an int site or an array of int sites, got dtype {sites.dtype}")
+        if sites.shape != (walkers,):
+            raise ValueError(f"start must hold one site per walker, shape ({walkers},), got shape {sites.shape}")
+        outside = (sites < 0) | (sites >= n)
+        if outside.any():
+            raise ValueError(f"start must hold sites in 0..{n - 1}, got {sites[outside][:5].tolist()}")
+        sites = sites.astype(np.int64)
+        sites.setflags(write=False)
+        return sites
+
+    @staticmethod
+    def _check_observables(observables):
+        if isinstance(observables, str):
+            observables = (observables,)
+        observables = tuple(observables)
+        valid = ", ".join(repr(o) for o in OBSERVABLES)
+        for o in observables:
+            if o not in OBSERVABLES:
+                raise ValueError(f"observables must be among {valid}, got {o!r}")
+        if not observables:
+            raise ValueError(f"observables must name at least one of {valid}")
+        return tuple(dict.fromkeys(observables))
+
+    @property
+    def sample_taps(self) -> tuple[int, ...]:
+        """The sampled taps, sorted (0 = the initial state)."""
+        return self._sample_taps
+
+    def memory_estimate(self) -> int:
+        """Bytes the run allocates: walker state, acceptance table, recorded samples."""
+        w, s, n = self.walkers, len(self._sample_taps), self.landscape.n_sites
+        blocks = -(-w // BLOCK)
+        total = w * (8 + 32) + 16 * n + 2 * 8 * blocks * s
+        if "positions" in self.observables:
+            total += 8 * w * s
+        return total
+
+    def replace(self, **changes) -> "Scene":
+        """A copy with some fields changed, validated again."""
+        fields = {f: getattr(self, f) for f in ("landscape", "walkers", "protocol", "start", "observables", "samples", "seed")}
+        fields.update(changes)
+        return Scene(**fields)
+
+    def to_dict(self) -> dict:
+        """The scene's parameters (the landscape by recipe or content hash), JSON-ready."""
+        if isinstance(self.start, np.ndarray):
+            start = {"sites_sha256": hashlib.sha256(self.start.tobytes()).hexdigest()}
+        else:
+            start = self.start
+        return {
+            "landscape": self.landscape.describe(),
+            "walkers": self.walkers,
+            "protocol": self.protocol.to_dict(),
+            "start": start,
+            "observables": list(self.observables),
+            "samples": list(self._sample_taps),
+            "seed_entropy": seed_entropy(self.seed),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
