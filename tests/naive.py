@@ -1,0 +1,115 @@
+"""Plain, obviously correct twins of the fast kernels (slow; for tests only).
+
+Everything here is written for clarity: Python integers masked to 64 bits for
+the generators, explicit loops for the chain, dense matrices for the exact
+solution.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+MASK = (1 << 64) - 1
+
+
+def mix64(z: int) -> int:
+    """SplitMix64's finaliser."""
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK
+    return z ^ (z >> 31)
+
+
+def walker_state(key, walker: int) -> list[int]:
+    """xoshiro256** state of one walker: SplitMix64 seeded from the key and the index."""
+    z = int(key[0]) ^ mix64((walker + int(key[1])) & MASK)
+    state = []
+    for _ in range(4):
+        z = (z + 0x9E3779B97F4A7C15) & MASK
+        state.append(mix64(z))
+    return state
+
+
+def rotl(x: int, k: int) -> int:
+    return ((x << k) | (x >> (64 - k))) & MASK
+
+
+def xoshiro_next(s: list[int]) -> int:
+    """One xoshiro256** draw (Blackman & Vigna); updates ``s`` in place."""
+    result = (rotl((s[1] * 5) & MASK, 7) * 9) & MASK
+    t = (s[1] << 17) & MASK
+    s[2] ^= s[0]
+    s[3] ^= s[1]
+    s[1] ^= s[2]
+    s[0] ^= s[3]
+    s[2] ^= t
+    s[3] = rotl(s[3], 45)
+    return result
+
+
+def acceptance(energy, x: int, y: int, temperature: float) -> float:
+    """Metropolis acceptance min(1, exp(-(V(y) - V(x)) / T))."""
+    dv = energy[y] - energy[x]
+    return 1.0 if dv <= 0 else math.exp(-dv / temperature)
+
+
+def metropolis_trajectories(energy, boundary, temperature, steps_per_tap, taps, key, walkers, start):
+    """Positions of each walker after every tap (row 0 = start), one step at a time.
+
+    Each step draws r; bit 0 picks right (1) or left (0); u = (r >> 11) / 2**53
+    accepts when u < acceptance. A uniform start uses the walker's first draw.
+    """
+    n = len(energy)
+    out = np.empty((taps + 1, walkers), dtype=np.int64)
+    for w in range(walkers):
+        s = walker_state(key, w)
+        if isinstance(start, str):
+            x = min(int((xoshiro_next(s) >> 11) * 2.0**-53 * n), n - 1)
+        else:
+            x = int(start[w]) if np.ndim(start) else int(start)
+        out[0, w] = x
+        for tap in range(1, taps + 1):
+            for _ in range(steps_per_tap):
+                r = xoshiro_next(s)
+                y = x + 1 if r & 1 else x - 1
+                if boundary == "periodic":
+                    y %= n
+                elif y < 0 or y >= n:
+                    continue
+                if (r >> 11) * 2.0**-53 < acceptance(energy, x, y, temperature):
+                    x = y
+            out[tap, w] = x
+    return out
+
+
+def transition_matrix(energy, boundary, temperature) -> np.ndarray:
+    """Dense one-step transition matrix of the Metropolis chain (rows sum to 1)."""
+    n = len(energy)
+    P = np.zeros((n, n))
+    for x in range(n):
+        for y in (x - 1, x + 1):
+            if boundary == "periodic":
+                y %= n
+            elif y < 0 or y >= n:
+                continue
+            P[x, y] += 0.5 * acceptance(energy, x, y, temperature)
+        P[x, x] = 1.0 - P[x].sum()
+    return P
+
+
+def exact_distributions(energy, boundary, temperature, start_distribution, sample_steps) -> np.ndarray:
+    """Site distributions after each number of steps in ``sample_steps`` (increasing)."""
+    P = transition_matrix(energy, boundary, temperature)
+    p = np.asarray(start_distribution, dtype=float)
+    out, done = [], 0
+    for steps in sample_steps:
+        p = p @ np.linalg.matrix_power(P, steps - done)
+        done = steps
+        out.append(p)
+    return np.array(out)
+
+
+def boltzmann(energy, temperature) -> np.ndarray:
+    w = np.exp(-(np.asarray(energy) - np.min(energy)) / temperature)
+    return w / w.sum()

@@ -1,0 +1,125 @@
+"""The Landscape type and the Sinai generator."""
+
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import landscape
+from landscape import Landscape
+
+
+def test_statistics_and_density():
+    ls = Landscape(energy=[3.0, 1.0, 2.0, -2.0], boundary="periodic")
+    assert ls.n_sites == 4 and ls.v_min == -2.0 and ls.v_mean == 1.0
+    # nu = 1 - (E - v_min)/(v_mean - v_min): 0 at the mean, 1 at the minimum
+    np.testing.assert_allclose(ls.density(np.array([1.0, -2.0, 2.5])), [0.0, 1.0, -0.5])
+    da = xr.DataArray([1.0, -2.0], dims="tap")
+    nu = ls.density(da)
+    assert isinstance(nu, xr.DataArray) and nu.dims == ("tap",)
+    assert nu.attrs["units"] == "1"
+    np.testing.assert_allclose(nu.values, [0.0, 1.0])
+
+
+def test_energy_is_a_read_only_copy():
+    source = np.array([0.0, 1.0, 2.0])
+    ls = Landscape(energy=source)
+    source[0] = 5.0
+    assert ls.energy[0] == 0.0
+    with pytest.raises(ValueError):
+        ls.energy[0] = 1.0
+
+
+def test_to_dataarray_and_describe():
+    ls = landscape.sinai(50, seed=3)
+    da = ls.to_dataarray()
+    assert da.dims == ("site",) and da.attrs["units"] == "epsilon"
+    np.testing.assert_array_equal(da.values, ls.energy)
+    assert json.loads(da.attrs["landscape"])["generator"] == "sinai"
+    hand = Landscape(energy=ls.energy)
+    description = hand.describe()
+    assert description["n_sites"] == 50 and len(description["sha256"]) == 64
+
+
+@pytest.mark.parametrize(
+    "energy, error, words",
+    [
+        ([1.0], ValueError, "at least 2"),
+        ([[1.0, 2.0], [3.0, 4.0]], ValueError, "1-D"),
+        ([0.0, np.nan, 1.0], ValueError, "finite"),
+        ([0.0, np.inf], ValueError, "finite"),
+        (["a", "b"], TypeError, "real numbers"),
+    ],
+)
+def test_bad_landscapes(energy, error, words):
+    with pytest.raises(error, match=words) as info:
+        Landscape(energy=energy)
+    assert "energy" in str(info.value)
+
+
+def test_bad_boundary_lists_choices():
+    with pytest.raises(ValueError, match="boundary must be one of 'reflecting', 'periodic', got 'open'"):
+        Landscape(energy=[0.0, 1.0], boundary="open")
+
+
+def test_flat_landscape_has_no_density():
+    with pytest.raises(ValueError, match="flat"):
+        Landscape(energy=[1.0, 1.0]).density(1.0)
+
+
+def test_sinai_gaussian_increment_statistics():
+    n, step, drift = 200_001, 1.7, 0.3
+    ls = landscape.sinai(n, step=step, drift=drift, seed=11)
+    assert ls.energy[0] == 0.0
+    xi = np.diff(ls.energy)
+    # Mean of n-1 iid N(-drift, step^2): standard error step/sqrt(n-1).
+    assert abs(xi.mean() + drift) < 5 * step / np.sqrt(n - 1)
+    # Sample variance of Gaussians: standard error step^2 sqrt(2/(n-1)).
+    assert abs(xi.var() - step**2) < 5 * step**2 * np.sqrt(2 / (n - 1))
+
+
+def test_sinai_binary_increments_are_exactly_step():
+    ls = landscape.sinai(10_001, step=0.5, increments="binary", seed=5)
+    xi = np.diff(ls.energy)
+    np.testing.assert_array_equal(np.abs(xi), 0.5)  # exact: cumsum of ±0.5 is exact in binary
+    # Unbiased coin: the mean is 0 with standard error step/sqrt(n-1).
+    assert abs(xi.mean()) < 5 * 0.5 / np.sqrt(xi.size)
+
+
+def test_sinai_drift_sign():
+    """A positive drift tilts the potential down to the right (documented convention)."""
+    n, step, drift = 100_001, 1.0, 0.2
+    for increments in ("gaussian", "binary"):
+        xi = np.diff(landscape.sinai(n, step=step, drift=drift, increments=increments, seed=9).energy)
+        # Binary: P(-step) = (1 + drift/step)/2, mean -drift, sd sqrt(step^2 - drift^2) <= step.
+        assert abs(xi.mean() + drift) < 5 * step / np.sqrt(n - 1)
+        assert xi.mean() < 0
+
+
+def test_sinai_seeds():
+    a = landscape.sinai(100, seed=1).energy
+    np.testing.assert_array_equal(a, landscape.sinai(100, seed=1).energy)
+    assert not np.array_equal(a, landscape.sinai(100, seed=2).energy)
+    seq = np.random.SeedSequence(1)
+    np.testing.assert_array_equal(a, landscape.sinai(100, seed=seq).energy)
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, words",
+    [
+        ({"n_sites": 1}, ValueError, "n_sites must be >= 2, got 1"),
+        ({"n_sites": 10.0}, TypeError, "n_sites must be an integer"),
+        ({"n_sites": 10, "step": 0.0}, ValueError, "step must be > 0"),
+        ({"n_sites": 10, "step": np.nan}, ValueError, "step must not be NaN"),
+        ({"n_sites": 10, "drift": np.inf}, ValueError, "drift must be finite"),
+        ({"n_sites": 10, "increments": "cauchy"}, ValueError, "increments must be one of"),
+        ({"n_sites": 10, "increments": "binary", "drift": 2.0}, ValueError, "drift must satisfy"),
+        ({"n_sites": 10, "seed": -1}, ValueError, "seed must be >= 0"),
+        ({"n_sites": 10, "seed": 1.5}, TypeError, "seed must be an int"),
+        ({"n_sites": 10**13}, ValueError, "needs about"),
+    ],
+)
+def test_sinai_bad_input(kwargs, error, words):
+    with pytest.raises(error, match=words):
+        landscape.sinai(**kwargs)

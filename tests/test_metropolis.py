@@ -1,0 +1,149 @@
+"""The Metropolis engine against its plain twin, the exact chain and equilibrium."""
+
+import numba
+import numpy as np
+import pytest
+import scipy.stats
+import xarray as xr
+
+import landscape
+import montecarlo
+from landscape import Landscape
+from landscape.seeding import child_key
+from montecarlo import Scene, Tapping, engines
+
+import naive
+
+
+def _scene(ls, walkers=200, taps=50, temperature=1.0, steps_per_tap=1, **kw):
+    kw.setdefault("seed", 1234)
+    return Scene(landscape=ls, walkers=walkers,
+                 protocol=Tapping(temperature=temperature, taps=taps, steps_per_tap=steps_per_tap), **kw)
+
+
+def test_xoshiro_reference_vector():
+    # Published xoshiro256** output for the state (1, 2, 3, 4): rotl(2 * 5, 7) * 9 = 11520, then 0.
+    s = [1, 2, 3, 4]
+    assert [naive.xoshiro_next(s) for _ in range(2)] == [11520, 0]
+
+
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+@pytest.mark.parametrize("start", ["uniform", 3, "array"])
+def test_kernel_matches_plain_twin(boundary, start):
+    ls = landscape.sinai(40, step=1.0, boundary=boundary, seed=7)
+    walkers = 300  # more than one accumulation block
+    if start == "array":
+        start = np.random.default_rng(0).integers(0, 40, walkers)
+    scene = _scene(ls, walkers=walkers, taps=60, temperature=0.8, steps_per_tap=3, start=start,
+                   samples=range(61), observables=("energy", "positions"))
+    ds = montecarlo.run(scene)
+    twin = naive.metropolis_trajectories(ls.energy, boundary, 0.8, 3, 60, child_key(scene.seed), walkers, start)
+    np.testing.assert_array_equal(ds.positions.values, twin)
+    # The accumulated mean and variance are those of the recorded positions.
+    e = ls.energy[twin]
+    np.testing.assert_allclose(ds.energy.values, e.mean(axis=1), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ds.energy_var.values, e.var(axis=1), rtol=1e-10, atol=1e-12)
+
+
+EXACT_CASES = [
+    # (n_sites, boundary, increments, temperature, steps_per_tap, start)
+    (16, "reflecting", "gaussian", 1.0, 1, "uniform"),
+    (64, "periodic", "gaussian", 0.5, 3, 10),
+    (33, "reflecting", "gaussian", 2.0, 2, "array"),
+    (40, "periodic", "binary", 0.7, 1, "uniform"),
+    (64, "reflecting", "binary", 0.3, 5, 63),
+    (2, "periodic", "gaussian", 1.0, 1, 0),
+    (2, "reflecting", "gaussian", 0.4, 2, "uniform"),
+]
+
+
+@pytest.mark.parametrize("case", EXACT_CASES, ids=[f"L{c[0]}-{c[1]}-{c[2]}-T{c[3]}-spt{c[4]}" for c in EXACT_CASES])
+def test_mean_energy_matches_exact_chain(case):
+    n, boundary, increments, temperature, spt, start = case
+    ls = landscape.sinai(n, step=1.0, boundary=boundary, increments=increments, seed=n)
+    walkers = 20_000  # enough power to see a 10 % error in T at 300 taps
+    if start == "array":
+        start = np.random.default_rng(1).integers(0, n, walkers)
+        p0 = np.bincount(start, minlength=n) / walkers  # the realised start distribution
+    elif start == "uniform":
+        p0 = np.full(n, 1.0 / n)
+    else:
+        p0 = np.eye(n)[start]
+    scene = _scene(ls, walkers=walkers, taps=300, temperature=temperature, steps_per_tap=spt,
+                   start=start, samples=15)
+    ds = montecarlo.run(scene)
+    p = naive.exact_distributions(ls.energy, boundary, temperature, p0, ds.step.values)
+    mean = p @ ls.energy
+    sd = np.sqrt(np.maximum(p @ ls.energy**2 - mean**2, 0.0))
+    # CLT for the mean of independent walkers: standard error sd / sqrt(walkers). A
+    # realised array start has no sampling noise in its own distribution; a uniform
+    # start is a multinomial draw, covered by the same error. 5 SE: two-sided
+    # p = 5.7e-7 per sample, about 1e-4 over the whole suite.
+    tolerance = 5 * sd / np.sqrt(walkers) + 1e-9 * np.abs(ls.energy).max()
+    assert np.all(np.abs(ds.energy.values - mean) <= tolerance), (ds.energy.values - mean) / (sd / np.sqrt(walkers) + 1e-300)
+    np.testing.assert_allclose(ds.density.values, ls.density(ds.energy.values))
+
+
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+def test_equilibrium_is_boltzmann(boundary):
+    n, temperature, taps = 20, 1.0, 20_000
+    ls = landscape.sinai(n, step=0.3, boundary=boundary, seed=21)
+    pi = naive.boltzmann(ls.energy, temperature)
+    walkers = 20_000
+    # Precondition checked, not assumed: after `taps` steps the exact chain from the
+    # uniform start is within 1e-6 (total variation) of Boltzmann, and every
+    # expected count is large enough for the chi-square approximation.
+    p_t = naive.exact_distributions(ls.energy, boundary, temperature, np.full(n, 1.0 / n), [taps])[0]
+    assert 0.5 * np.abs(p_t - pi).sum() < 1e-6
+    assert (walkers * pi).min() > 5
+    scene = _scene(ls, walkers=walkers, taps=taps, temperature=temperature, samples=[taps],
+                   observables=("positions",), seed=99)
+    sites = montecarlo.run(scene).positions.values[-1]
+    counts = np.bincount(sites, minlength=n)
+    _, pvalue = scipy.stats.chisquare(counts, walkers * pi)
+    assert pvalue > 1e-3
+
+
+def _small_run(seed=5, **kw):
+    ls = landscape.sinai(500, seed=1)
+    scene = _scene(ls, walkers=1000, taps=2000, seed=seed, observables=("density", "energy", "positions"), **kw)
+    return montecarlo.run(scene)
+
+
+def test_same_result_with_one_and_two_threads():
+    assert numba.config.NUMBA_NUM_THREADS >= 2
+    try:
+        numba.set_num_threads(1)
+        one = _small_run()
+        numba.set_num_threads(2)
+        two = _small_run()
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    xr.testing.assert_identical(one, two)
+
+
+def test_same_result_however_chunked(monkeypatch):
+    whole = _small_run()
+    monkeypatch.setattr(engines, "_CHUNK_WALKER_STEPS", 1)  # one step per kernel call
+    xr.testing.assert_identical(whole, _small_run())
+
+
+def test_different_seeds_differ():
+    a, b = _small_run(seed=5), _small_run(seed=6)
+    assert not np.array_equal(a.positions.values, b.positions.values)
+    assert not np.array_equal(a.energy.values, b.energy.values)
+
+
+def test_adding_walkers_leaves_the_others_unchanged():
+    ls = landscape.sinai(300, seed=4)
+    few = montecarlo.run(_scene(ls, walkers=100, taps=300, observables=("positions",)))
+    many = montecarlo.run(_scene(ls, walkers=700, taps=300, observables=("positions",)))
+    np.testing.assert_array_equal(few.positions.values, many.positions.values[:, :100])
+
+
+def test_reflecting_walls_are_never_crossed():
+    # Downhill towards both walls: every proposal past an end must be rejected.
+    ls = Landscape(energy=[0.0, 5.0, 10.0, 5.0, 0.0], boundary="reflecting")
+    ds = montecarlo.run(_scene(ls, walkers=500, taps=200, temperature=3.0, samples=range(201),
+                               observables=("positions",)))
+    assert ds.positions.min() >= 0 and ds.positions.max() <= 4
