@@ -1,0 +1,398 @@
+"""Numba kernels of the DEM (private).
+
+Conventions shared by every kernel:
+
+- positions ``pos`` (N, 3) [m] lie in the periodic box ``[0, L_a)``; the box is
+  diagonal (orthorhombic) with lengths ``box`` (3,) [m];
+- ``vel`` (N, 3) [m/s] is the non-affine (peculiar) velocity; the affine flow
+  of the diagonal strain-rate tensor ``rates`` (3,) [1/s] is applied by
+  remapping positions and box each step;
+- the neighbour list is a *half* list: each pair appears once, in the row of
+  ``i`` if ``(i < j) == ((i + j) % 2 == 0)`` (this parity rule balances the
+  rows); rows are padded, ``nn[i]`` entries of ``nbr[i]`` are valid; a pair is
+  listed when its centre distance is below ``r_i + r_j + skin``;
+- forces are accumulated in ``N_CHUNKS`` fixed chunks of particles, each chunk
+  into its own buffer ``fbuf[c]``; buffers are merged afterwards in a fixed
+  order, so results are bit-for-bit identical for any number of threads.
+
+Every kernel has a plain twin in ``tests/dem/dem_naive.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+N_CHUNKS = 4
+
+STATUS_OK = 0
+STATUS_BLOWUP = 1
+STATUS_BOX_TOO_SMALL = 2
+
+
+def chunk_bounds(n: int, n_chunks: int = N_CHUNKS) -> np.ndarray:
+    """Start indices of ``n_chunks`` near-equal chunks of ``range(n)``, plus ``n``."""
+    return np.linspace(0, n, n_chunks + 1).round().astype(np.int64)
+
+
+@njit(cache=True)
+def _keep(i, j):
+    return (i < j) == (((i + j) & 1) == 0)
+
+
+@njit(cache=True)
+def _min_image(d, length, half):
+    if d > half:
+        d -= length
+    elif d < -half:
+        d += length
+    return d
+
+
+@njit(parallel=True, cache=True)
+def build_neighbours(pos, radius, box, skin, rc_max, nbr, nn):
+    """Half Verlet list from cell lists (all pairs when fewer than 3 cells a side).
+
+    Returns the (possibly enlarged) ``nbr`` array; ``nn`` is filled in place.
+    """
+    n = pos.shape[0]
+    ncx = int(box[0] / rc_max)
+    ncy = int(box[1] / rc_max)
+    ncz = int(box[2] / rc_max)
+    hx, hy, hz = 0.5 * box[0], 0.5 * box[1], 0.5 * box[2]
+    brute = ncx < 3 or ncy < 3 or ncz < 3
+    if brute:
+        ncx = ncy = ncz = 1
+    ncell = ncx * ncy * ncz
+    cell_of = np.empty(n, np.int64)
+    for i in range(n):
+        cx = min(max(int(pos[i, 0] / box[0] * ncx), 0), ncx - 1)
+        cy = min(max(int(pos[i, 1] / box[1] * ncy), 0), ncy - 1)
+        cz = min(max(int(pos[i, 2] / box[2] * ncz), 0), ncz - 1)
+        cell_of[i] = (cx * ncy + cy) * ncz + cz
+    start = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        start[cell_of[i] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        c = cell_of[i]
+        members[fill[c]] = i
+        fill[c] += 1
+    while True:
+        cap = nbr.shape[1]
+        for i in prange(n):
+            xi, yi, zi, ri = pos[i, 0], pos[i, 1], pos[i, 2], radius[i]
+            cnt = 0
+            if brute:
+                for j in range(n):
+                    if j == i or not _keep(i, j):
+                        continue
+                    dx = _min_image(pos[j, 0] - xi, box[0], hx)
+                    dy = _min_image(pos[j, 1] - yi, box[1], hy)
+                    dz = _min_image(pos[j, 2] - zi, box[2], hz)
+                    rc = ri + radius[j] + skin
+                    if dx * dx + dy * dy + dz * dz < rc * rc:
+                        if cnt < cap:
+                            nbr[i, cnt] = j
+                        cnt += 1
+            else:
+                c = cell_of[i]
+                cz0 = c % ncz
+                cy0 = (c // ncz) % ncy
+                cx0 = c // (ncz * ncy)
+                for ox in range(-1, 2):
+                    cx = (cx0 + ox) % ncx
+                    for oy in range(-1, 2):
+                        cy = (cy0 + oy) % ncy
+                        for oz in range(-1, 2):
+                            cz = (cz0 + oz) % ncz
+                            cc = (cx * ncy + cy) * ncz + cz
+                            for m in range(start[cc], start[cc + 1]):
+                                j = members[m]
+                                if j == i or not _keep(i, j):
+                                    continue
+                                dx = _min_image(pos[j, 0] - xi, box[0], hx)
+                                dy = _min_image(pos[j, 1] - yi, box[1], hy)
+                                dz = _min_image(pos[j, 2] - zi, box[2], hz)
+                                rc = ri + radius[j] + skin
+                                if dx * dx + dy * dy + dz * dz < rc * rc:
+                                    if cnt < cap:
+                                        nbr[i, cnt] = j
+                                    cnt += 1
+            nn[i] = cnt
+        mx = 0
+        for i in range(n):
+            mx = max(mx, nn[i])
+        if mx <= cap:
+            return nbr
+        nbr = np.empty((n, mx + mx // 4 + 4), np.int32)
+
+
+@njit(parallel=True, cache=True)
+def pair_forces(pos, vel, radius, box, rates, k, gam, nbr, nn, bounds, fbuf):
+    """Add the contact forces into the chunk buffers ``fbuf`` (n_chunks, N, 3).
+
+    Normal force on ``j`` from ``i``: ``(k delta + gam ddelta/dt) n``, ``n`` the
+    unit vector from ``i`` to ``j``, ``delta = r_i + r_j - |x_j - x_i|`` > 0 the
+    overlap, ``ddelta/dt = -(v_j - v_i + rates * (x_j - x_i)) . n`` the rate of
+    overlap including the affine relative velocity.
+    """
+    nch = bounds.shape[0] - 1
+    lx, ly, lz = box[0], box[1], box[2]
+    hx, hy, hz = 0.5 * lx, 0.5 * ly, 0.5 * lz
+    ex, ey, ez = rates[0], rates[1], rates[2]
+    for c in prange(nch):
+        fb = fbuf[c]
+        for i in range(bounds[c], bounds[c + 1]):
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            vxi, vyi, vzi = vel[i, 0], vel[i, 1], vel[i, 2]
+            ri = radius[i]
+            fxi = 0.0
+            fyi = 0.0
+            fzi = 0.0
+            for m in range(nn[i]):
+                j = nbr[i, m]
+                dx = pos[j, 0] - xi
+                if dx > hx:
+                    dx -= lx
+                elif dx < -hx:
+                    dx += lx
+                dy = pos[j, 1] - yi
+                if dy > hy:
+                    dy -= ly
+                elif dy < -hy:
+                    dy += ly
+                dz = pos[j, 2] - zi
+                if dz > hz:
+                    dz -= lz
+                elif dz < -hz:
+                    dz += lz
+                rs = ri + radius[j]
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 < rs * rs:
+                    d = np.sqrt(r2)
+                    inv = 1.0 / d
+                    nx, ny, nz = dx * inv, dy * inv, dz * inv
+                    ddot = -((vel[j, 0] - vxi + ex * dx) * nx
+                             + (vel[j, 1] - vyi + ey * dy) * ny
+                             + (vel[j, 2] - vzi + ez * dz) * nz)
+                    fn = k * (rs - d) + gam * ddot
+                    fx, fy, fz = fn * nx, fn * ny, fn * nz
+                    fb[j, 0] += fx
+                    fb[j, 1] += fy
+                    fb[j, 2] += fz
+                    fxi -= fx
+                    fyi -= fy
+                    fzi -= fz
+            fb[i, 0] += fxi
+            fb[i, 1] += fyi
+            fb[i, 2] += fzi
+
+
+@njit(parallel=True, cache=True)
+def merge_forces(fbuf, vel, gamb, out):
+    """``out = sum_c fbuf[c] - gamb * vel``; the buffers are zeroed."""
+    nch = fbuf.shape[0]
+    n = out.shape[0]
+    for i in prange(n):
+        for a in range(3):
+            s = 0.0
+            for c in range(nch):
+                s += fbuf[c, i, a]
+                fbuf[c, i, a] = 0.0
+            out[i, a] = s - gamb * vel[i, a]
+
+
+@njit(parallel=True, cache=True)
+def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam,
+              gamb, dt, nsteps, nbr, nn, ref_s, ref_box, skin, rc_max, bounds,
+              fbuf, v2_max, scratch):
+    """Advance ``nsteps`` velocity-Verlet steps under the diagonal strain rate.
+
+    One step: half kick, drift, affine remap ``x_a <- x_a * grow_a`` and
+    ``L_a <- L_a * grow_a`` (``grow_a = exp(rates_a dt)``), wrap; forces at the
+    new positions with the predicted velocity ``v + dt a`` in the dashpot and
+    the background drag; half kick. ``force`` holds the force at the current
+    positions on entry and on exit. The neighbour list is rebuilt when
+    ``2 max|non-affine displacement| + max(0, 1 - min_a L_a/L_a,ref) * rc_max``
+    exceeds ``skin``, ``rc_max = 2 r_max + skin``.
+
+    Returns ``(nbr, status, steps_done, n_rebuilds)``.
+    """
+    n = pos.shape[0]
+    nch = bounds.shape[0] - 1
+    h = 0.5 * dt
+    newbox = scratch[0:3]
+    dmax = scratch[3:3 + nch]
+    vmax = scratch[3 + nch:3 + 2 * nch]
+    status = 0
+    steps_done = 0
+    n_rebuilds = 0
+    for s in range(nsteps):
+        for a in range(3):
+            newbox[a] = box[a] * grow[a]
+        # kick (and, after the first step, the closing kick of the last step) + drift
+        for c in prange(nch):
+            dm = 0.0
+            vm = 0.0
+            for i in range(bounds[c], bounds[c + 1]):
+                im = inv_mass[i]
+                d2 = 0.0
+                v2 = 0.0
+                for a in range(3):
+                    fa = force[i, a] * im
+                    if s > 0:
+                        vh = vel[i, a] + h * fa
+                        vh = vh + h * fa
+                    else:
+                        vh = vel[i, a] + h * fa
+                    vel[i, a] = vh
+                    vpred[i, a] = vh + h * fa
+                    la = newbox[a]
+                    x = (pos[i, a] + dt * vh) * grow[a]
+                    if x >= la:
+                        x -= la
+                    elif x < 0.0:
+                        x += la
+                    if not (x >= 0.0 and x < la):
+                        x = x - la * np.floor(x / la)
+                        if not (x < la):
+                            x = 0.0
+                    pos[i, a] = x
+                    ds = x / la - ref_s[i, a]
+                    ds -= np.rint(ds)
+                    d2 += (ds * la) * (ds * la)
+                    v2 += vh * vh
+                if d2 > dm:
+                    dm = d2
+                if not (v2 <= vm):
+                    vm = v2
+            dmax[c] = dm
+            vmax[c] = vm
+        for a in range(3):
+            box[a] = newbox[a]
+        bad = False
+        dm = 0.0
+        for c in range(nch):
+            if not (vmax[c] <= v2_max):
+                bad = True
+            dm = max(dm, dmax[c])
+        if bad:
+            status = 1
+            break
+        lam = 1.0
+        for a in range(3):
+            lam = min(lam, box[a] / ref_box[a])
+        if 2.0 * np.sqrt(dm) + (1.0 - lam) * rc_max > skin:
+            if min(box[0], min(box[1], box[2])) < 2.0 * rc_max:
+                status = 2
+                break
+            nbr = build_neighbours(pos, radius, box, skin, rc_max, nbr, nn)
+            n_rebuilds += 1
+            for i in range(n):
+                for a in range(3):
+                    ref_s[i, a] = pos[i, a] / box[a]
+            for a in range(3):
+                ref_box[a] = box[a]
+        pair_forces(pos, vpred, radius, box, rates, k, gam, nbr, nn, bounds, fbuf)
+        merge_forces(fbuf, vpred, gamb, force)
+        steps_done = s + 1
+    if steps_done > 0 and status == 0:
+        for i in prange(n):
+            im = inv_mass[i]
+            for a in range(3):
+                vel[i, a] = vel[i, a] + h * force[i, a] * im
+    return nbr, status, steps_done, n_rebuilds
+
+
+@njit(cache=True)
+def measure(pos, vel, radius, mass, box, rates, k, gam, nbr, nn, counts,
+            sig_c, sig_k, fabric):
+    """Contact and kinetic stress sums, fabric sum, per-particle contact counts.
+
+    Fills (overwrites) ``counts`` (N,), ``sig_c`` = sum_c l_c (x) f_c,
+    ``sig_k`` = sum_i m_i v_i (x) v_i, ``fabric`` = sum_c n_c (x) n_c (all 3x3,
+    not yet divided by volume or contact number). Returns
+    ``(n_contacts, elastic_energy, kinetic_energy, max_overlap)``.
+    """
+    n = pos.shape[0]
+    hx, hy, hz = 0.5 * box[0], 0.5 * box[1], 0.5 * box[2]
+    sig_c[:, :] = 0.0
+    sig_k[:, :] = 0.0
+    fabric[:, :] = 0.0
+    counts[:] = 0
+    ncont = 0
+    eel = 0.0
+    ekin = 0.0
+    dmax = 0.0
+    l = np.empty(3)
+    nv = np.empty(3)
+    for i in range(n):
+        for a in range(3):
+            for b in range(3):
+                sig_k[a, b] += mass[i] * vel[i, a] * vel[i, b]
+            ekin += 0.5 * mass[i] * vel[i, a] * vel[i, a]
+        for m in range(nn[i]):
+            j = nbr[i, m]
+            l[0] = _min_image(pos[j, 0] - pos[i, 0], box[0], hx)
+            l[1] = _min_image(pos[j, 1] - pos[i, 1], box[1], hy)
+            l[2] = _min_image(pos[j, 2] - pos[i, 2], box[2], hz)
+            rs = radius[i] + radius[j]
+            r2 = l[0] * l[0] + l[1] * l[1] + l[2] * l[2]
+            if r2 < rs * rs:
+                d = np.sqrt(r2)
+                ddot = 0.0
+                for a in range(3):
+                    nv[a] = l[a] / d
+                    ddot -= (vel[j, a] - vel[i, a] + rates[a] * l[a]) * nv[a]
+                delta = rs - d
+                fn = k * delta + gam * ddot
+                for a in range(3):
+                    for b in range(3):
+                        sig_c[a, b] += l[a] * fn * nv[b]
+                        fabric[a, b] += nv[a] * nv[b]
+                eel += 0.5 * k * delta * delta
+                dmax = max(dmax, delta)
+                counts[i] += 1
+                counts[j] += 1
+                ncont += 1
+    return ncont, eel, ekin, dmax
+
+
+@njit(cache=True)
+def place_spheres(radius, box, cand, pos, n_placed):
+    """Random sequential addition: place spheres ``n_placed..`` in order.
+
+    Candidate ``m`` (fractions of the box) is tried for the next unplaced sphere;
+    it is accepted when it overlaps no placed sphere (periodic images). Returns
+    ``(n_placed, n_candidates_used)``.
+    """
+    n = radius.shape[0]
+    hx, hy, hz = 0.5 * box[0], 0.5 * box[1], 0.5 * box[2]
+    used = 0
+    for m in range(cand.shape[0]):
+        if n_placed >= n:
+            break
+        used += 1
+        x = cand[m, 0] * box[0]
+        y = cand[m, 1] * box[1]
+        z = cand[m, 2] * box[2]
+        ri = radius[n_placed]
+        ok = True
+        for j in range(n_placed):
+            dx = _min_image(pos[j, 0] - x, box[0], hx)
+            dy = _min_image(pos[j, 1] - y, box[1], hy)
+            dz = _min_image(pos[j, 2] - z, box[2], hz)
+            rs = ri + radius[j]
+            if dx * dx + dy * dy + dz * dz < rs * rs:
+                ok = False
+                break
+        if ok:
+            pos[n_placed, 0] = x
+            pos[n_placed, 1] = y
+            pos[n_placed, 2] = z
+            n_placed += 1
+    return n_placed, used

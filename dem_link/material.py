@@ -1,0 +1,120 @@
+"""The DEM material: soft frictionless spheres with a linear spring-dashpot contact."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from . import _validate as _v
+
+#: Default time step = shortest contact duration / SAFETY_FACTOR (50 steps per
+#: contact of the two smallest spheres).
+SAFETY_FACTOR = 50.0
+
+#: Largest number of contacts assumed in the stability bound (see
+#: :meth:`Material.stability_bound`).
+Z_MAX = 12
+
+
+@dataclass(frozen=True, kw_only=True)
+class Material:
+    """Material and contact law of the DEM (the seed's material by default).
+
+    Radii are uniform between ``r_min`` and ``r_max = polydispersity * r_min``
+    with mean ``mean_radius``. Normal contact force ``f = k_n delta +
+    gamma_n d(delta)/dt`` (no friction, no cohesion beyond the dashpot), and a
+    background viscous force ``-gamma_b v`` on every particle.
+
+    Attributes:
+        mean_radius (float): [m] mean radius, > 0.
+        polydispersity (float): [1] w = r_max / r_min, >= 1.
+        density (float): [kg/m^3] > 0.
+        k_n (float): [kg/s^2] normal spring stiffness, > 0.
+        gamma_n (float): [kg/s] normal contact viscosity, >= 0.
+        gamma_b (float): [kg/s] background viscosity, >= 0.
+
+    Example:
+        >>> m = Material()
+        >>> round(m.contact_time(m.r_min, m.r_min) * 1e7, 2)  # [1e-7 s]
+        1.02
+    """
+
+    mean_radius: float = 1e-3
+    polydispersity: float = 3.0
+    density: float = 2000.0
+    k_n: float = 5e8
+    gamma_n: float = 1.0
+    gamma_b: float = 0.1
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "mean_radius", _v.real("mean_radius", self.mean_radius, positive=True))
+        set_(self, "polydispersity",
+             _v.real("polydispersity", self.polydispersity, minimum=1.0))
+        set_(self, "density", _v.real("density", self.density, positive=True))
+        set_(self, "k_n", _v.real("k_n", self.k_n, positive=True))
+        set_(self, "gamma_n", _v.real("gamma_n", self.gamma_n, nonneg=True))
+        set_(self, "gamma_b", _v.real("gamma_b", self.gamma_b, nonneg=True))
+        r = self.r_min
+        m_red = 0.5 * self.mass(r)
+        if self.gamma_n / (2 * m_red) >= math.sqrt(self.k_n / m_red):
+            raise ValueError(
+                f"gamma_n={self.gamma_n} overdamps the contact of the smallest spheres "
+                f"(need gamma_n < 2 sqrt(k_n m_red) = {2 * math.sqrt(self.k_n * m_red):.3g})")
+
+    @property
+    def r_min(self) -> float:
+        """Smallest radius [m]: 2 mean_radius / (1 + w)."""
+        return 2.0 * self.mean_radius / (1.0 + self.polydispersity)
+
+    @property
+    def r_max(self) -> float:
+        """Largest radius [m]: w r_min."""
+        return self.polydispersity * self.r_min
+
+    def mass(self, radius: float) -> float:
+        """Mass [kg] of a sphere of ``radius`` [m]."""
+        return self.density * 4.0 / 3.0 * math.pi * radius ** 3
+
+    def _omega_eta(self, r1: float, r2: float) -> tuple[float, float]:
+        m1, m2 = self.mass(r1), self.mass(r2)
+        m_red = m1 * m2 / (m1 + m2)
+        w0sq = self.k_n / m_red
+        eta = self.gamma_n / (2.0 * m_red)
+        return math.sqrt(w0sq - eta * eta), eta
+
+    def contact_time(self, r1: float, r2: float) -> float:
+        """Contact duration [s] t_c = pi / omega of a binary collision (REFERENCE 3)."""
+        omega, _ = self._omega_eta(r1, r2)
+        return math.pi / omega
+
+    def restitution(self, r1: float, r2: float) -> float:
+        """Normal restitution coefficient [1] e = exp(-eta t_c) of a binary collision."""
+        omega, eta = self._omega_eta(r1, r2)
+        return math.exp(-eta * math.pi / omega)
+
+    @property
+    def shortest_contact_time(self) -> float:
+        """Contact duration [s] of two spheres of radius r_min (the shortest)."""
+        return self.contact_time(self.r_min, self.r_min)
+
+    def default_time_step(self) -> float:
+        """Default step [s]: shortest contact duration / SAFETY_FACTOR (= 50)."""
+        return self.shortest_contact_time / SAFETY_FACTOR
+
+    def stability_bound(self) -> float:
+        """Largest accepted time step [s].
+
+        Velocity Verlet is stable for ``omega_max dt < 2``. A Gershgorin bound
+        on the stiffness matrix of a sphere of mass ``m_min`` with up to
+        ``Z_MAX = 12`` contacts to spheres no lighter than itself gives
+        ``omega_max^2 <= 2 Z_MAX k_n / m_min``, hence
+        ``dt_max = 2 / sqrt(2 Z_MAX k_n / m_min)`` (about 0.18 of the shortest
+        contact duration for the seed's material; the default step is 9 times
+        smaller).
+        """
+        return 2.0 / math.sqrt(2.0 * Z_MAX * self.k_n / self.mass(self.r_min))
+
+    def to_dict(self) -> dict:
+        """Fields as a plain dict (for JSON provenance)."""
+        return asdict(self)

@@ -1,0 +1,158 @@
+"""Packings (the DEM state) and their seeded random non-overlapping start."""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from . import _kernels
+from . import _validate as _v
+from .material import Material
+
+#: Random sequential addition cannot place spheres much above this fraction.
+PHI_PLACE_MAX = 0.5
+
+
+def normalize_seed(seed) -> np.random.SeedSequence:
+    """Normalise ``int | numpy.random.SeedSequence | None`` to a SeedSequence."""
+    if isinstance(seed, np.random.SeedSequence):
+        return seed
+    if seed is None:
+        return np.random.SeedSequence()
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise TypeError(f"seed must be a non-negative int, a numpy.random.SeedSequence "
+                        f"or None, got {seed!r}")
+    return np.random.SeedSequence(int(seed))
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Packing:
+    """A snapshot of the DEM state (immutable; arrays are read-only copies).
+
+    Attributes:
+        radii (ndarray): (N,) [m] sphere radii, > 0.
+        positions (ndarray): (N, 3) [m] centres, wrapped into the box.
+        velocities (ndarray): (N, 3) [m/s] non-affine velocities (default 0).
+        box (ndarray): (3,) [m] lengths of the periodic box.
+        material (Material): contact law and density.
+        step (int): steps done since the packing was created.
+        time (float): [s] simulated time since creation.
+        forces (ndarray or None): (N, 3) [N] force at this state as used by the
+            integrator (kept so that a continuation is bit-for-bit exact);
+            recomputed when None.
+        seed (str): entropy of the seed that created the packing ("" if none).
+    """
+
+    radii: np.ndarray
+    positions: np.ndarray
+    box: np.ndarray
+    material: Material = field(default_factory=Material)
+    velocities: np.ndarray | None = None
+    step: int = 0
+    time: float = 0.0
+    forces: np.ndarray | None = None
+    seed: str = ""
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        if not isinstance(self.material, Material):
+            raise TypeError(f"material must be a Material, got {type(self.material).__name__}")
+        radii = _v.array("radii", self.radii, (-1,), positive=True)
+        n = radii.shape[0]
+        if n < 2:
+            raise ValueError(f"radii must hold at least 2 spheres, got {n}")
+        box = _v.array("box", self.box, (3,), positive=True)
+        pos = np.array(_v.array("positions", self.positions, (n, 3)))
+        pos = pos - box * np.floor(pos / box)
+        pos[pos >= box] = 0.0
+        pos.setflags(write=False)
+        vel = (np.zeros((n, 3)) if self.velocities is None
+               else _v.array("velocities", self.velocities, (n, 3)))
+        if self.forces is not None:
+            set_(self, "forces", _v.array("forces", self.forces, (n, 3)))
+        vel.setflags(write=False)
+        set_(self, "radii", radii)
+        set_(self, "box", box)
+        set_(self, "positions", pos)
+        set_(self, "velocities", vel)
+        set_(self, "step", _v.integer("step", self.step, minimum=0))
+        set_(self, "time", _v.real("time", self.time, nonneg=True))
+        if not isinstance(self.seed, str):
+            raise TypeError(f"seed must be a str (the seed's entropy), got {self.seed!r}")
+
+    @property
+    def n(self) -> int:
+        """Number of spheres."""
+        return self.radii.shape[0]
+
+    @property
+    def volume(self) -> float:
+        """Box volume [m^3]."""
+        return float(np.prod(self.box))
+
+    @property
+    def phi(self) -> float:
+        """Volume fraction [1] (overlaps not subtracted)."""
+        return float(4.0 / 3.0 * math.pi * np.sum(self.radii ** 3) / self.volume)
+
+    def with_material(self, material: Material) -> "Packing":
+        """The same configuration with another material (forces recomputed)."""
+        return replace(self, material=material, forces=None)
+
+    def at_rest(self) -> "Packing":
+        """The same configuration with zero velocities (forces recomputed)."""
+        return replace(self, velocities=None, forces=None)
+
+
+def random_packing(*, n: int, phi: float, material: Material | None = None,
+                   seed=None) -> Packing:
+    """N spheres with radii uniform in [r_min, r_max], placed without overlap.
+
+    The radii are drawn first; the cubic box is sized so that the volume
+    fraction is exactly ``phi``; spheres are then placed largest first by
+    random sequential addition (periodic images respected).
+
+    Args:
+        n (int): number of spheres, >= 2.
+        phi (float): [1] volume fraction, 0 < phi <= 0.5 (denser random
+            placement is impossible in practice: compress instead).
+        material (Material): default the seed's material.
+        seed: int, numpy.random.SeedSequence or None.
+
+    Example:
+        >>> p = random_packing(n=100, phi=0.3, seed=1)
+        >>> round(p.phi, 6)
+        0.3
+    """
+    n = _v.integer("n", n, minimum=2)
+    phi = _v.real("phi", phi, positive=True)
+    if phi > PHI_PLACE_MAX:
+        raise ValueError(f"phi must be <= {PHI_PLACE_MAX} to place spheres at random "
+                         f"without overlap, got {phi!r}; start lower and compress")
+    material = Material() if material is None else material
+    if not isinstance(material, Material):
+        raise TypeError(f"material must be a Material, got {type(material).__name__}")
+    ss = normalize_seed(seed)
+    rng = np.random.default_rng(ss)
+    radii = rng.uniform(material.r_min, material.r_max, size=n)
+    radii = np.sort(radii)[::-1].copy()
+    vol = 4.0 / 3.0 * math.pi * np.sum(radii ** 3) / phi
+    length = vol ** (1.0 / 3.0)
+    box = np.full(3, length)
+    pos = np.zeros((n, 3))
+    placed = 0
+    tried = 0
+    budget = 2000 * n
+    while placed < n and tried < budget:
+        cand = rng.random((max(1024, 4 * (n - placed)), 3))
+        placed, used = _kernels.place_spheres(radii, box, cand, pos, placed)
+        tried += used
+    if placed < n:
+        raise ValueError(f"phi={phi} is too high to place {n} spheres without overlap: "
+                         f"placed {placed} after {tried} random tries; start lower and compress")
+    order = rng.permutation(n)
+    return Packing(radii=radii[order], positions=pos[order], box=box, material=material,
+                   seed=str(ss.entropy))

@@ -1,0 +1,161 @@
+"""Deformation protocols: schedules of diagonal strain-rate tensors.
+
+A protocol expands into *segments*, each a constant diagonal strain-rate tensor
+``rates`` [1/s] held for ``n_steps`` steps. Positive rates stretch an axis. The
+segments are fixed when the run starts (they depend only on the initial box
+and the time step), so a run resumes deterministically.
+
+Strain measures recorded in the traces: volumetric strain
+``eps_v = ln(V / V0)`` (negative in compression) and the deviatoric strain
+``eps_d = sqrt(((e_x - e_y)^2 + (e_y - e_z)^2 + (e_z - e_x)^2) / 2)`` of the
+accumulated logarithmic strains ``e_a = ln(L_a / L_a0)``; for the shear mode
+``diag(1, 0, -1)`` this is ``eps_d = sqrt(3) e_x``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from . import _validate as _v
+
+STAGES = {0: "load", 1: "unload", 2: "shear", 3: "strain"}
+STAGE_LOAD, STAGE_UNLOAD, STAGE_SHEAR, STAGE_STRAIN = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Constant diagonal strain-rate tensor ``rates`` [1/s] for ``n_steps`` steps."""
+
+    rates: tuple
+    n_steps: int
+    cycle: int
+    stage: int
+
+
+def _steps(strain: float, rate: float, dt: float) -> int:
+    return max(1, int(round(abs(strain) / (rate * dt))))
+
+
+@dataclass(frozen=True, kw_only=True)
+class CyclicCompression:
+    """Isotropic compression to ``phi_max`` and decompression to ``phi_min``, ``cycles`` times.
+
+    Cycle ``M`` (1-based) is the loading to ``phi_max`` followed by the
+    unloading to ``phi_min``; the first loading starts from the packing's
+    volume fraction, which must be below ``phi_max``.
+
+    Attributes:
+        phi_min (float): [1] lower turning point, > 0.
+        phi_max (float): [1] upper turning point (over-compression), > phi_min.
+        cycles (int): number of cycles M >= 1.
+        strain_rate (float): [1/s] volumetric strain rate |d ln V / dt| > 0
+            (each axis at a third of it).
+
+    Example:
+        >>> CyclicCompression(phi_min=0.6, phi_max=0.7, cycles=2, strain_rate=500.0).cycles
+        2
+    """
+
+    phi_min: float
+    phi_max: float
+    cycles: int
+    strain_rate: float
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "phi_min", _v.real("phi_min", self.phi_min, positive=True, maximum=1.0))
+        set_(self, "phi_max", _v.real("phi_max", self.phi_max, positive=True, maximum=1.0))
+        if not self.phi_max > self.phi_min:
+            raise ValueError(f"phi_max must be > phi_min={self.phi_min}, got {self.phi_max}")
+        set_(self, "cycles", _v.integer("cycles", self.cycles, minimum=1))
+        set_(self, "strain_rate", _v.real("strain_rate", self.strain_rate, positive=True))
+
+    def segments(self, phi0: float, dt: float) -> list[Segment]:
+        """Segments for a packing at volume fraction ``phi0`` and step ``dt`` [s]."""
+        if not phi0 < self.phi_max:
+            raise ValueError(f"phi_max={self.phi_max} must exceed the packing's "
+                             f"volume fraction {phi0:.6g}")
+        r = self.strain_rate / 3.0
+        out = []
+        phi = phi0
+        for m in range(1, self.cycles + 1):
+            out.append(Segment((-r, -r, -r), _steps(math.log(self.phi_max / phi),
+                                                     self.strain_rate, dt), m, STAGE_LOAD))
+            out.append(Segment((r, r, r), _steps(math.log(self.phi_max / self.phi_min),
+                                                  self.strain_rate, dt), m, STAGE_UNLOAD))
+            phi = self.phi_min
+        return out
+
+    def to_dict(self) -> dict:
+        return {"protocol": "CyclicCompression", **asdict(self)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class DeviatoricShear:
+    """Volume-conserving shear with strain-rate tensor ``(rate / sqrt 3) diag(1, 0, -1)``.
+
+    Attributes:
+        strain_rate (float): [1/s] rate of the deviatoric strain eps_d, > 0.
+        max_strain (float): [1] final deviatoric strain eps_d, > 0.
+    """
+
+    strain_rate: float
+    max_strain: float
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "strain_rate", _v.real("strain_rate", self.strain_rate, positive=True))
+        set_(self, "max_strain", _v.real("max_strain", self.max_strain, positive=True))
+
+    def segments(self, phi0: float, dt: float) -> list[Segment]:
+        e = self.strain_rate / math.sqrt(3.0)
+        return [Segment((e, 0.0, -e), _steps(self.max_strain, self.strain_rate, dt), 0,
+                        STAGE_SHEAR)]
+
+    def to_dict(self) -> dict:
+        return {"protocol": "DeviatoricShear", **asdict(self)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class DiagonalStrain:
+    """A general constant diagonal strain-rate tensor held for ``duration``.
+
+    Attributes:
+        rates (tuple of 3 floats): [1/s] (e_x, e_y, e_z); zeros relax at fixed box.
+        duration (float): [s] > 0 (rounded to whole steps, at least one).
+    """
+
+    rates: tuple
+    duration: float
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        try:
+            rates = tuple(self.rates)
+        except TypeError:
+            raise TypeError(f"rates must be a sequence of 3 real numbers, got {self.rates!r}") from None
+        if len(rates) != 3:
+            raise ValueError(f"rates must have 3 entries, got {len(rates)}")
+        set_(self, "rates", tuple(_v.real(f"rates[{i}]", r) for i, r in enumerate(rates)))
+        set_(self, "duration", _v.real("duration", self.duration, positive=True))
+
+    def segments(self, phi0: float, dt: float) -> list[Segment]:
+        return [Segment(self.rates, max(1, int(round(self.duration / dt))), 0, STAGE_STRAIN)]
+
+    def to_dict(self) -> dict:
+        return {"protocol": "DiagonalStrain", "rates": list(self.rates),
+                "duration": self.duration}
+
+
+PROTOCOLS = {"CyclicCompression": CyclicCompression, "DeviatoricShear": DeviatoricShear,
+             "DiagonalStrain": DiagonalStrain}
+
+
+def protocol_from_dict(d: dict):
+    """Inverse of ``protocol.to_dict()``."""
+    d = dict(d)
+    cls = PROTOCOLS[d.pop("protocol")]
+    if "rates" in d:
+        d["rates"] = tuple(d["rates"])
+    return cls(**d)

@@ -1,0 +1,83 @@
+"""Scenes written as TOML files (see README, "Scene files").
+
+A scene file has top-level keys for the scene (``walkers``, ``start``,
+``observables``, ``samples``, ``seed``, ``engine``) and two tables:
+``[landscape]`` (``generator = "sinai"`` with its parameters, or
+``file = "energies.npy"`` with ``boundary``) and ``[protocol]``
+(``kind = "tapping"`` with its fields). A list of temperatures runs a scan
+over them. Unknown keys are refused, so a typo never passes silently.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+import landscape as _landscape
+
+from .engines import ENGINES
+from .protocols import PROTOCOLS
+from .scene import Scene
+
+__all__ = ["load_scene_file", "GENERATORS"]
+
+#: Landscape generators a scene file can name.
+GENERATORS = {"sinai": _landscape.sinai}
+_SCENE_KEYS = {"walkers", "start", "observables", "samples", "seed", "engine", "landscape", "protocol"}
+
+
+def _check_keys(table: dict, allowed, where: str):
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}")
+
+
+def _build_landscape(table: dict, base: Path):
+    table = dict(table)
+    if "file" in table:
+        _check_keys(table, {"file", "boundary"}, "[landscape] with file")
+        energy = np.load(base / table["file"])
+        return _landscape.Landscape(energy=energy, boundary=table.get("boundary", "reflecting"))
+    name = table.pop("generator", None)
+    if name not in GENERATORS:
+        raise ValueError(f"[landscape] generator must be one of {sorted(GENERATORS)} (or give file=), got {name!r}")
+    try:
+        return GENERATORS[name](**table)
+    except TypeError as exc:
+        raise ValueError(f"[landscape] {exc}") from None
+
+
+def load_scene_file(path) -> tuple[Scene, dict]:
+    """Read a TOML scene file: returns the scene and the run options.
+
+    The options are ``engine`` and ``grid`` (the scanned fields, e.g. a list
+    of temperatures; empty for a single run).
+    """
+    path = Path(path)
+    with open(path, "rb") as fh:
+        doc = tomllib.load(fh)
+    _check_keys(doc, _SCENE_KEYS, str(path))
+    for table in ("landscape", "protocol"):
+        if not isinstance(doc.get(table), dict):
+            raise ValueError(f"{path}: a [{table}] table is required")
+    ls = _build_landscape(doc["landscape"], path.parent)
+    protocol_table = dict(doc["protocol"])
+    kind = protocol_table.pop("kind", "tapping")
+    if kind not in PROTOCOLS:
+        raise ValueError(f"[protocol] kind must be one of {sorted(PROTOCOLS)}, got {kind!r}")
+    grid = {}
+    if isinstance(protocol_table.get("temperature"), list):
+        grid["temperature"] = protocol_table["temperature"]
+        protocol_table["temperature"] = grid["temperature"][0]
+    try:
+        protocol = PROTOCOLS[kind](**protocol_table)
+    except TypeError as exc:
+        raise ValueError(f"[protocol] {exc}") from None
+    fields = {k: doc[k] for k in ("walkers", "start", "observables", "samples", "seed") if k in doc}
+    scene = Scene(landscape=ls, protocol=protocol, **fields)
+    engine = doc.get("engine", "metropolis")
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    return scene, {"engine": engine, "grid": grid}
