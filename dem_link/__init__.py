@@ -1,1 +1,20 @@
-"""The compact DEM of soft frictionless spheres and its link to the compaction model."""
+"""The compact DEM of soft frictionless spheres and its link to the compaction model.
+
+Quick start::
+
+    from dem_link import random_packing, CyclicCompression, run, jamming_points
+    p = random_packing(n=500, phi=0.3, seed=1)
+    res = run(p, CyclicCompression(phi_min=0.6, phi_max=0.72, cycles=3, strain_rate=1e3))
+    jamming_points(res.trace)          # phi_J of each unloading
+"""
+
+from .material import SAFETY_FACTOR, Material
+from .packing import Packing, normalize_seed, random_packing
+from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain
+from .simulation import BlowUpError, RunResult, Simulation, resume, run
+
+__all__ = [
+    "Material", "SAFETY_FACTOR", "Packing", "random_packing", "normalize_seed",
+    "CyclicCompression", "DeviatoricShear", "DiagonalStrain",
+    "Simulation", "run", "resume", "RunResult", "BlowUpError",
+]

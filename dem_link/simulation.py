@@ -1,0 +1,550 @@
+"""The DEM engine: velocity Verlet with Verlet lists, measurements, protocol runs.
+
+``Simulation`` advances a packing step by step; :func:`run` drives a protocol,
+samples the measurements into an xarray trace, shows progress, writes
+checkpoints; :func:`resume` continues a checkpointed run bit-for-bit.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time as _time
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
+
+import numpy as np
+import xarray as xr
+
+from . import _kernels
+from . import _validate as _v
+from .material import Material
+from .packing import Packing
+from .protocols import STAGES, protocol_from_dict
+
+log = logging.getLogger(__name__)
+
+try:  # optional progress bar
+    from tqdm.auto import tqdm as _tqdm
+except ImportError:  # pragma: no cover - exercised only without tqdm
+    _tqdm = None
+
+#: Default Verlet skin, as a fraction of r_min.
+SKIN_FRACTION = 0.2
+
+#: Blow-up guard: a non-affine speed above ``r_min sqrt(k_n / m_min)`` times
+#: this factor (a kinetic energy that would compress a contact by many radii)
+#: stops the run.
+BLOWUP_SPEED_FACTOR = 10.0
+
+CHECKPOINT_VERSION = 1
+
+
+def package_version() -> str:
+    """Installed version of the ``mesocompaction`` distribution."""
+    try:
+        return version("mesocompaction")
+    except PackageNotFoundError:  # pragma: no cover
+        return "unknown"
+
+
+class BlowUpError(RuntimeError):
+    """A run produced NaN or exploding energy; ``packing`` is the last good state.
+
+    Attributes:
+        packing (Packing): last good state (at the last sample point).
+        trace (xarray.Dataset or None): the samples up to that state.
+    """
+
+    def __init__(self, message, packing, trace=None):
+        super().__init__(message)
+        self.packing = packing
+        self.trace = trace
+
+
+class Simulation:
+    """A packing being integrated; the low-level stepping interface.
+
+    Args:
+        packing (Packing): initial state.
+        dt (float or None): [s] time step; default
+            ``material.default_time_step()`` (shortest contact time / 50). A step
+            above ``material.stability_bound()`` is refused.
+        skin (float or None): [m] Verlet skin, default 0.2 r_min.
+
+    Example:
+        >>> from dem_link import random_packing
+        >>> sim = Simulation(random_packing(n=64, phi=0.3, seed=0))
+        >>> sim.advance(10)
+        >>> sim.step
+        10
+    """
+
+    def __init__(self, packing: Packing, *, dt: float | None = None,
+                 skin: float | None = None, allow_unstable: bool = False):
+        if not isinstance(packing, Packing):
+            raise TypeError(f"packing must be a Packing, got {type(packing).__name__}")
+        mat = packing.material
+        self.material = mat
+        bound = mat.stability_bound()
+        if dt is None:
+            dt = mat.default_time_step()
+        dt = _v.real("dt", dt, positive=True)
+        if dt > bound and not allow_unstable:
+            raise ValueError(
+                f"dt={dt:.4g} s is above the stability bound {bound:.4g} s of velocity "
+                f"Verlet for this material (2/omega_max, see Material.stability_bound); "
+                f"the default is {mat.default_time_step():.4g} s")
+        self.dt = dt
+        r_min = float(packing.radii.min())
+        skin = SKIN_FRACTION * r_min if skin is None else _v.real("skin", skin, positive=True)
+        self.skin = skin
+        self.rc_max = 2.0 * float(packing.radii.max()) + skin
+        if packing.box.min() < 2.0 * self.rc_max:
+            raise ValueError(
+                f"box={packing.box.min():.4g} m is smaller than twice the neighbour "
+                f"cutoff 2 (2 r_max + skin) = {2 * self.rc_max:.4g} m; use more spheres")
+        n = packing.n
+        self.radius = np.ascontiguousarray(packing.radii, dtype=np.float64)
+        self.mass = mat.density * 4.0 / 3.0 * math.pi * self.radius ** 3
+        self.inv_mass = 1.0 / self.mass
+        self.pos = np.array(packing.positions, dtype=np.float64)
+        self.vel = np.array(packing.velocities, dtype=np.float64)
+        self.box = np.array(packing.box, dtype=np.float64)
+        self.step = packing.step
+        self.time0 = packing.time - packing.step * dt
+        self.seed = packing.seed
+        self.vpred = np.zeros((n, 3))
+        self.bounds = _kernels.chunk_bounds(n)
+        self.fbuf = np.zeros((len(self.bounds) - 1, n, 3))
+        self.scratch = np.zeros(3 + 2 * (len(self.bounds) - 1))
+        m_min = float(self.mass.min())
+        self.v2_max = (BLOWUP_SPEED_FACTOR * r_min * math.sqrt(mat.k_n / m_min)) ** 2
+        self.nbr = np.zeros((n, 16), np.int32)
+        self.nn = np.zeros(n, np.int32)
+        self.ref_s = np.zeros((n, 3))
+        self.ref_box = self.box.copy()
+        self.n_rebuilds = 0
+        self.rebuild()
+        if packing.forces is None:
+            self.force = np.zeros((n, 3))
+            self.compute_forces(rates=(0.0, 0.0, 0.0))
+        else:
+            self.force = np.array(packing.forces, dtype=np.float64)
+
+    # -- state ---------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return self.pos.shape[0]
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s] (step * dt since the packing's creation)."""
+        return self.time0 + self.step * self.dt
+
+    @property
+    def volume(self) -> float:
+        return float(np.prod(self.box))
+
+    @property
+    def phi(self) -> float:
+        """Volume fraction [1]."""
+        return float(4.0 / 3.0 * math.pi * np.sum(self.radius ** 3) / self.volume)
+
+    @property
+    def packing(self) -> Packing:
+        """Snapshot of the current state."""
+        return Packing(radii=self.radius, positions=self.pos, velocities=self.vel,
+                       box=self.box, material=self.material, step=self.step,
+                       time=max(self.time, 0.0), forces=self.force, seed=self.seed)
+
+    _ARRAYS = ("pos", "vel", "force", "box", "nbr", "nn", "ref_s", "ref_box")
+
+    def get_state(self) -> dict:
+        """Everything needed to continue bit-for-bit (copies)."""
+        d = {k: getattr(self, k).copy() for k in self._ARRAYS}
+        d["step"] = self.step
+        d["n_rebuilds"] = self.n_rebuilds
+        return d
+
+    def set_state(self, d: dict) -> None:
+        for k in self._ARRAYS:
+            setattr(self, k, np.array(d[k], dtype=getattr(self, k).dtype))
+        self.step = int(d["step"])
+        self.n_rebuilds = int(d["n_rebuilds"])
+
+    # -- kernels ---------------------------------------------------------------
+    def rebuild(self) -> None:
+        """Rebuild the Verlet list at the current positions."""
+        self.nbr = _kernels.build_neighbours(self.pos, self.radius, self.box, self.skin,
+                                             self.rc_max, self.nbr, self.nn)
+        self.ref_s[:] = self.pos / self.box
+        self.ref_box[:] = self.box
+        self.n_rebuilds += 1
+
+    def compute_forces(self, *, rates=(0.0, 0.0, 0.0), velocities=None) -> np.ndarray:
+        """Set (and return) the force [N] at the current positions.
+
+        The dashpot and the drag use ``velocities`` (default the current ones).
+        """
+        vel = self.vel if velocities is None else np.ascontiguousarray(velocities, dtype=float)
+        rates = np.asarray(rates, dtype=np.float64)
+        _kernels.pair_forces(self.pos, vel, self.radius, self.box, rates,
+                             self.material.k_n, self.material.gamma_n, self.nbr, self.nn,
+                             self.bounds, self.fbuf)
+        _kernels.merge_forces(self.fbuf, vel, self.material.gamma_b, self.force)
+        return self.force
+
+    def advance(self, n_steps: int, rates=(0.0, 0.0, 0.0)) -> None:
+        """Advance ``n_steps`` steps under the diagonal strain rate ``rates`` [1/s].
+
+        Raises :class:`BlowUpError` (state left as it was before the call) on
+        NaN or exploding velocities, ``RuntimeError`` when the box shrinks
+        below twice the neighbour cutoff.
+        """
+        n_steps = _v.integer("n_steps", n_steps, minimum=0)
+        if n_steps == 0:
+            return
+        rates = np.array([_v.real(f"rates[{i}]", r) for i, r in enumerate(rates)])
+        grow = np.exp(rates * self.dt)
+        saved = self.get_state()
+        mat = self.material
+        nbr, status, done, nreb = _kernels.run_steps(
+            self.pos, self.vel, self.force, self.vpred, self.radius, self.inv_mass,
+            self.box, rates, grow, mat.k_n, mat.gamma_n, mat.gamma_b, self.dt, n_steps,
+            self.nbr, self.nn, self.ref_s, self.ref_box, self.skin, self.rc_max,
+            self.bounds, self.fbuf, self.v2_max, self.scratch)
+        self.nbr = nbr
+        self.n_rebuilds += nreb
+        if status != _kernels.STATUS_OK:
+            self.fbuf[:] = 0.0
+            bad_step = self.step + done + 1
+            self.set_state(saved)
+            if status == _kernels.STATUS_BLOWUP:
+                raise BlowUpError(
+                    f"blow-up at step {bad_step}: non-finite or exploding velocities "
+                    f"(speed above {math.sqrt(self.v2_max):.3g} m/s); "
+                    f"state kept at step {self.step}", self.packing)
+            raise RuntimeError(
+                f"at step {bad_step} the box ({self.box.min():.4g} m) became smaller than "
+                f"twice the neighbour cutoff {2 * self.rc_max:.4g} m; use more spheres")
+        self.step += done
+
+    # -- measurements ----------------------------------------------------------
+    def measure(self, rates=(0.0, 0.0, 0.0)) -> dict:
+        """Measurements of the current state (see :data:`TRACE_VARIABLES` for units)."""
+        n = self.n
+        counts = np.zeros(n, np.int64)
+        sig_c = np.zeros((3, 3))
+        sig_k = np.zeros((3, 3))
+        fab = np.zeros((3, 3))
+        mat = self.material
+        ncont, eel, ekin, dmax = _kernels.measure(
+            self.pos, self.vel, self.radius, self.mass, self.box,
+            np.asarray(rates, dtype=np.float64), mat.k_n, mat.gamma_n, self.nbr, self.nn,
+            counts, sig_c, sig_k, fab)
+        vol = self.volume
+        sig_c /= vol
+        sig_k /= vol
+        p_s = np.trace(sig_c) / 3.0
+        p_k = np.trace(sig_k) / 3.0
+        nonr = counts >= 4
+        n4 = int(nonr.sum())
+        mean_r = float(self.radius.mean())
+        return {
+            "phi": self.phi,
+            "box": self.box.copy(),
+            "pressure": p_s + p_k,
+            "pressure_static": p_s,
+            "pressure_kinetic": p_k,
+            "p_star": p_s * 2.0 * mean_r / mat.k_n,
+            "stress_static": sig_c,
+            "stress_kinetic": sig_k,
+            "coordination": float(counts[nonr].sum() / n4) if n4 else 0.0,
+            "coordination_all": 2.0 * ncont / n,
+            "rattler_fraction": 1.0 - n4 / n,
+            "n_contacts": ncont,
+            "fabric": fab / ncont if ncont else np.zeros((3, 3)),
+            "kinetic_energy": ekin,
+            "elastic_energy": eel,
+            "max_overlap": dmax / mean_r,
+        }
+
+
+# name: (units, long_name, extra dims)
+TRACE_VARIABLES = {
+    "time": ("s", "simulated time", ()),
+    "cycle": ("1", "cycle number M (0 outside cyclic protocols)", ()),
+    "stage": ("1", "protocol stage: " + ", ".join(f"{k}={v}" for k, v in STAGES.items()), ()),
+    "phi": ("1", "volume fraction", ()),
+    "box": ("m", "box lengths", ("axis",)),
+    "strain": ("1", "logarithmic strain ln(L/L0) since the start of the run", ("axis",)),
+    "eps_v": ("1", "volumetric strain ln(V/V0)", ()),
+    "eps_d": ("1", "deviatoric strain", ()),
+    "pressure": ("Pa", "pressure (static + kinetic)", ()),
+    "pressure_static": ("Pa", "static (contact) pressure", ()),
+    "pressure_kinetic": ("Pa", "kinetic pressure", ()),
+    "p_star": ("1", "dimensionless static pressure 2 <r> p_static / k_n", ()),
+    "stress_static": ("Pa", "static (contact) stress tensor, compression positive",
+                      ("row", "col")),
+    "stress_kinetic": ("Pa", "kinetic stress tensor", ("row", "col")),
+    "coordination": ("1", "coordination number C* over non-rattlers (>= 4 contacts)", ()),
+    "coordination_all": ("1", "mean contacts per particle over all particles", ()),
+    "rattler_fraction": ("1", "fraction of rattlers (fewer than 4 contacts)", ()),
+    "n_contacts": ("1", "number of contacts", ()),
+    "fabric": ("1", "fabric tensor <n n> over contacts", ("row", "col")),
+    "kinetic_energy": ("J", "kinetic energy of the non-affine motion", ()),
+    "elastic_energy": ("J", "elastic energy sum k delta^2 / 2", ()),
+    "max_overlap": ("1", "largest overlap / mean radius", ()),
+}
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Result of :func:`run`: the sampled trace, the final state, completeness.
+
+    Attributes:
+        trace (xarray.Dataset): measurements over the ``step`` dimension.
+        packing (Packing): state at the end (or where ``max_steps`` stopped).
+        complete (bool): False when stopped early by ``max_steps``.
+    """
+
+    trace: xr.Dataset
+    packing: Packing
+    complete: bool
+
+
+def _eps_d(strain):
+    ex, ey, ez = strain[..., 0], strain[..., 1], strain[..., 2]
+    return np.sqrt(((ex - ey) ** 2 + (ey - ez) ** 2 + (ez - ex) ** 2) / 2.0)
+
+
+class _Runner:
+    """Protocol driver shared by :func:`run` and :func:`resume`."""
+
+    def __init__(self, sim, protocol, config, segments, seg_index=0, seg_done=0,
+                 samples=None, box0=None):
+        self.sim = sim
+        self.protocol = protocol
+        self.config = config
+        self.segments = segments
+        self.seg_index = seg_index
+        self.seg_done = seg_done
+        self.samples = samples if samples is not None else {k: [] for k in
+                                                             TRACE_VARIABLES}
+        self.samples.setdefault("step", [])
+        self.box0 = sim.box.copy() if box0 is None else np.asarray(box0)
+
+    def record(self, seg):
+        sim = self.sim
+        m = sim.measure(rates=seg.rates)
+        strain = np.log(sim.box / self.box0)
+        m.update(time=sim.time, cycle=seg.cycle, stage=seg.stage, strain=strain,
+                 eps_v=float(strain.sum()), eps_d=float(_eps_d(strain)))
+        for k in TRACE_VARIABLES:
+            self.samples[k].append(m[k])
+        self.samples["step"].append(sim.step)
+
+    def total_steps(self):
+        return sum(s.n_steps for s in self.segments)
+
+    def done_steps(self):
+        return sum(s.n_steps for s in self.segments[:self.seg_index]) + self.seg_done
+
+    def go(self, *, progress, checkpoint, checkpoint_every_s, max_steps):
+        sim = self.sim
+        every = self.config["sample_every"]
+        if not self.samples["step"]:
+            self.record(self.segments[0])
+        bar = None
+        if progress and _tqdm is not None:
+            bar = _tqdm(total=self.total_steps(), initial=self.done_steps(), unit="step",
+                        desc="dem", leave=False)
+        budget = math.inf if max_steps is None else max_steps
+        last_ckpt = _time.monotonic()
+        last_good = (sim.get_state(), self.seg_index, self.seg_done,
+                     {k: len(v) for k, v in self.samples.items()})
+        try:
+            while self.seg_index < len(self.segments) and budget > 0:
+                seg = self.segments[self.seg_index]
+                to_sample = every - (self.seg_done % every)
+                n = int(min(to_sample, seg.n_steps - self.seg_done, budget))
+                try:
+                    sim.advance(n, seg.rates)
+                except BlowUpError as exc:
+                    state, si, sd, lens = last_good
+                    sim.set_state(state)
+                    self.seg_index, self.seg_done = si, sd
+                    for k, ln in lens.items():
+                        del self.samples[k][ln:]
+                    if checkpoint is not None:
+                        self.save(checkpoint)
+                    raise BlowUpError(f"{exc}; run stopped at the last sample point "
+                                      f"(step {sim.step})", sim.packing,
+                                      self.trace()) from None
+                self.seg_done += n
+                budget -= n
+                if bar is not None:
+                    bar.update(n)
+                at_end = self.seg_done == seg.n_steps
+                if self.seg_done % every == 0 or at_end:
+                    self.record(seg)
+                    last_good = (sim.get_state(), self.seg_index, self.seg_done,
+                                 {k: len(v) for k, v in self.samples.items()})
+                if at_end:
+                    self.seg_index += 1
+                    self.seg_done = 0
+                if (checkpoint is not None and checkpoint_every_s is not None
+                        and _time.monotonic() - last_ckpt > checkpoint_every_s):
+                    self.save(checkpoint)
+                    last_ckpt = _time.monotonic()
+        finally:
+            if bar is not None:
+                bar.close()
+        complete = self.seg_index >= len(self.segments)
+        if checkpoint is not None:
+            self.save(checkpoint)
+        if not complete:
+            log.info("run stopped after %d of %d steps", self.done_steps(), self.total_steps())
+        return RunResult(trace=self.trace(), packing=sim.packing, complete=complete)
+
+    # -- results -------------------------------------------------------------
+    def trace(self) -> xr.Dataset:
+        s = self.samples
+        data = {}
+        for k, (units, long_name, extra) in TRACE_VARIABLES.items():
+            arr = np.array(s[k])
+            if k in ("cycle", "stage", "n_contacts"):
+                arr = arr.astype(np.int64)
+            data[k] = (("step",) + extra, arr.reshape((len(s["step"]),) + arr.shape[1:]),
+                       {"units": units, "long_name": long_name})
+        coords = {
+            "step": ("step", np.array(s["step"], dtype=np.int64),
+                     {"units": "1", "long_name": "time step number"}),
+            "axis": ("axis", np.array(["x", "y", "z"]), {"units": "1", "long_name": "axis"}),
+            "row": ("row", np.array(["x", "y", "z"]),
+                    {"units": "1", "long_name": "tensor row"}),
+            "col": ("col", np.array(["x", "y", "z"]),
+                    {"units": "1", "long_name": "tensor column"}),
+        }
+        ds = xr.Dataset(data, coords=coords)
+        ds.attrs.update(self.attrs())
+        return ds
+
+    def attrs(self) -> dict:
+        sim = self.sim
+        return {
+            "title": "DEM trace",
+            "software": "mesocompaction.dem_link",
+            "version": package_version(),
+            "function": "dem_link.run",
+            "seed": sim.seed,
+            "n_particles": sim.n,
+            "dt": sim.dt,
+            "parameters": json.dumps({
+                "material": sim.material.to_dict(),
+                "protocol": self.protocol.to_dict(),
+                "dt": sim.dt, "skin": sim.skin, "n": sim.n, **self.config}),
+        }
+
+    # -- checkpoints ---------------------------------------------------------
+    def save(self, path) -> None:
+        sim = self.sim
+        st = sim.get_state()
+        arrays = {f"state_{k}": v for k, v in st.items() if isinstance(v, np.ndarray)}
+        for k, v in self.samples.items():
+            arrays[f"sample_{k}"] = np.array(v)
+        meta = {"version": CHECKPOINT_VERSION, "step": sim.step,
+                "n_rebuilds": sim.n_rebuilds, "seg_index": self.seg_index,
+                "seg_done": self.seg_done, "dt": sim.dt, "skin": sim.skin,
+                "time0": sim.time0, "seed": sim.seed,
+                "material": sim.material.to_dict(), "protocol": self.protocol.to_dict(),
+                "config": self.config,
+                "segments": [[list(s.rates), s.n_steps, s.cycle, s.stage]
+                             for s in self.segments]}
+        path = os.fspath(path)
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, meta=np.array(json.dumps(meta)), radius=sim.radius,
+                 box0=self.box0, **arrays)
+        os.replace(tmp, path)
+
+
+def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: int = 100,
+        skin: float | None = None, progress: bool = False, checkpoint=None,
+        checkpoint_every_s: float | None = 60.0, max_steps: int | None = None,
+        allow_unstable: bool = False) -> RunResult:
+    """Run ``protocol`` on ``packing`` and return the sampled trace.
+
+    Args:
+        packing (Packing): initial state (not modified).
+        protocol: :class:`CyclicCompression`, :class:`DeviatoricShear` or
+            :class:`DiagonalStrain`.
+        dt (float): [s] time step, default shortest contact time / 50.
+        sample_every (int): measure every this many steps of each segment
+            (and at the start and the end of every segment).
+        skin (float): [m] Verlet skin, default 0.2 r_min.
+        progress (bool): show a tqdm bar (silently none without tqdm).
+        checkpoint (path or None): write the full run state there (``.npz``)
+            every ``checkpoint_every_s`` seconds of wall time and at the end;
+            :func:`resume` continues it.
+        max_steps (int or None): stop after this many steps (checkpointed,
+            ``complete=False``).
+        allow_unstable (bool): accept a step above the stability bound (only
+            to test the blow-up guard).
+
+    Returns:
+        RunResult: ``trace`` (Dataset over ``step``), final ``packing``, ``complete``.
+
+    Example:
+        >>> from dem_link import random_packing, DiagonalStrain
+        >>> p = random_packing(n=64, phi=0.3, seed=0)
+        >>> res = run(p, DiagonalStrain(rates=(0, 0, 0), duration=1e-7), sample_every=10)
+        >>> int(res.trace.sizes["step"]) > 1
+        True
+    """
+    if not hasattr(protocol, "segments") or not hasattr(protocol, "to_dict"):
+        raise TypeError(f"protocol must be a protocol object, got {type(protocol).__name__}")
+    sample_every = _v.integer("sample_every", sample_every, minimum=1)
+    if max_steps is not None:
+        max_steps = _v.integer("max_steps", max_steps, minimum=0)
+    if checkpoint_every_s is not None:
+        checkpoint_every_s = _v.real("checkpoint_every_s", checkpoint_every_s, positive=True)
+    sim = Simulation(packing, dt=dt, skin=skin, allow_unstable=allow_unstable)
+    segments = protocol.segments(sim.phi, sim.dt)
+    runner = _Runner(sim, protocol, {"sample_every": sample_every}, segments)
+    return runner.go(progress=progress, checkpoint=checkpoint,
+                     checkpoint_every_s=checkpoint_every_s, max_steps=max_steps)
+
+
+def resume(checkpoint, *, progress: bool = False, checkpoint_every_s: float | None = 60.0,
+           max_steps: int | None = None) -> RunResult:
+    """Continue a run from its checkpoint file; equal to an uninterrupted run.
+
+    The checkpoint is updated as the run goes on. A finished run returns its
+    result at once.
+    """
+    with np.load(os.fspath(checkpoint), allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        if meta.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint version {meta.get('version')} is not supported")
+        state = {k[6:]: z[k] for k in z.files if k.startswith("state_")}
+        samples = {k[7:]: list(z[k]) for k in z.files if k.startswith("sample_")}
+        radius = z["radius"]
+        box0 = z["box0"]
+    state["step"] = meta["step"]
+    state["n_rebuilds"] = meta["n_rebuilds"]
+    mat = Material(**meta["material"])
+    packing = Packing(radii=radius, positions=state["pos"], velocities=state["vel"],
+                      box=state["box"], material=mat, forces=state["force"],
+                      seed=meta["seed"])
+    sim = Simulation(packing, dt=meta["dt"], skin=meta["skin"], allow_unstable=True)
+    sim.set_state(state)
+    sim.time0 = meta["time0"]
+    from .protocols import Segment
+    segments = [Segment(tuple(r), n, c, s) for r, n, c, s in meta["segments"]]
+    runner = _Runner(sim, protocol_from_dict(meta["protocol"]), meta["config"], segments,
+                     meta["seg_index"], meta["seg_done"], samples, box0)
+    return runner.go(progress=progress, checkpoint=checkpoint,
+                     checkpoint_every_s=checkpoint_every_s, max_steps=max_steps)
