@@ -21,9 +21,9 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _S1, _S7, _S11, _S17, _S27, _S30, _S31, _S45 = (np.uint64(k) for k in (1, 7, 11, 17, 27, 30, 31, 45))
-_S57, _S19, _S53 = np.uint64(57), np.uint64(19), np.uint64(53)
+_S57, _S19, _S63 = np.uint64(57), np.uint64(19), np.uint64(63)
 _FIVE, _NINE = np.uint64(5), np.uint64(9)
-_ONE = np.uint64(1)
+_ZERO, _ONE, _TWO = np.uint64(0), np.uint64(1), np.uint64(2)
 _TWO_M53 = 2.0**-53
 
 #: Walkers per accumulation block: statistics are summed within a block in walker
@@ -96,6 +96,35 @@ def metropolis_thresholds(energy, temperature, periodic, thresh):
                 thresh[2 * x + d] = np.uint64(np.ceil(np.exp(-dv / temperature) * scale))
 
 
+@njit(cache=True, inline="always")
+def _metropolis_step(x, s0, s1, s2, s3, thresh, periodic, n_sites):
+    """One Metropolis step of a walker at site x (unsigned), branch-free on acceptance.
+
+    ``accept = (u53 - t) >> 63`` is 1 iff u53 < t (both below 2**63): arithmetic, so
+    the compiler cannot turn the unpredictable decision into a branch. The move is
+    +1 or -1 as a uint64 (wrapping); a periodic walker leaving [0, n_sites) is
+    folded back by a rarely taken, well predicted branch.
+    """
+    r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+    d = r & _ONE
+    accept = ((r >> _S11) - thresh[_TWO * x + d]) >> _S63
+    x += accept * (_TWO * d) - accept
+    if periodic and x >= n_sites:
+        x = _ZERO if x == n_sites else n_sites - _ONE
+    return x, s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
+def _record(x, b, j, count, energy, inv_scale, mean_acc, m2_acc, positions_out, i):
+    """Welford update of block b, sample j with the walker's energy; its site if kept."""
+    e = energy[x] * inv_scale
+    delta = e - mean_acc[b, j]
+    mean_acc[b, j] += delta / count
+    m2_acc[b, j] += delta * (e - mean_acc[b, j])
+    if positions_out.shape[0] > 0:
+        positions_out[j, i] = np.int64(x)
+
+
 @njit(cache=True, parallel=True)
 def metropolis_advance(
     positions, state, thresh, periodic, steps, record, energy, inv_scale, mean_acc, m2_acc, positions_out,
@@ -104,39 +133,58 @@ def metropolis_advance(
 
     After segment k, if ``record[k] >= 0`` the walker's energy (times ``inv_scale``,
     a power of two) enters the Welford accumulators ``mean_acc[b, record[k]]`` and
-    ``m2_acc[b, record[k]]`` of its block b, and its site is written to
-    ``positions_out[record[k], i]`` when ``positions_out`` has rows. Nothing is
-    written between recorded segments. Walker 0 of the call must start a block
-    (callers chunk walkers in multiples of ``BLOCK``).
+    ``m2_acc[b, record[k]]`` of its block b, in walker order, and its site is
+    written to ``positions_out[record[k], i]`` when ``positions_out`` has rows.
+    Nothing is written between recorded segments. Walker 0 of the call must start
+    a block (callers chunk walkers in multiples of ``BLOCK``).
+
+    Walkers go four at a time: their steps are independent, so interleaving them
+    hides the latency of each walker's load-compare-move chain (about 2x faster
+    than one at a time). Each walker's stream and decisions are unchanged.
     """
     n_walkers = positions.shape[0]
-    n_sites = energy.size
+    n_sites = np.uint64(energy.size)
     n_blocks = (n_walkers + BLOCK - 1) // BLOCK
-    keep_positions = positions_out.shape[0] > 0
     for b in prange(n_blocks):
-        stop = min((b + 1) * BLOCK, n_walkers)
-        for i in range(b * BLOCK, stop):
-            x = positions[i]
-            s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-            count = i - b * BLOCK + 1
+        first = b * BLOCK
+        stop = min(first + BLOCK, n_walkers)
+        i = first
+        while i + 4 <= stop:
+            xa, xb, xc, xd = (np.uint64(positions[i]), np.uint64(positions[i + 1]),
+                              np.uint64(positions[i + 2]), np.uint64(positions[i + 3]))
+            a0, a1, a2, a3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+            b0, b1, b2, b3 = state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3]
+            c0, c1, c2, c3 = state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3]
+            d0, d1, d2, d3 = state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3]
             for k in range(steps.size):
                 for _ in range(steps[k]):
-                    r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
-                    d = np.int64(r & _ONE)
-                    if (r >> _S11) < thresh[2 * x + d]:
-                        x += 2 * d - 1
-                        if periodic:
-                            if x < 0:
-                                x += n_sites
-                            elif x >= n_sites:
-                                x -= n_sites
+                    xa, a0, a1, a2, a3 = _metropolis_step(xa, a0, a1, a2, a3, thresh, periodic, n_sites)
+                    xb, b0, b1, b2, b3 = _metropolis_step(xb, b0, b1, b2, b3, thresh, periodic, n_sites)
+                    xc, c0, c1, c2, c3 = _metropolis_step(xc, c0, c1, c2, c3, thresh, periodic, n_sites)
+                    xd, d0, d1, d2, d3 = _metropolis_step(xd, d0, d1, d2, d3, thresh, periodic, n_sites)
                 j = record[k]
                 if j >= 0:
-                    e = energy[x] * inv_scale
-                    delta = e - mean_acc[b, j]
-                    mean_acc[b, j] += delta / count
-                    m2_acc[b, j] += delta * (e - mean_acc[b, j])
-                    if keep_positions:
-                        positions_out[j, i] = x
-            positions[i] = x
+                    n = i - first + 1
+                    _record(xa, b, j, n, energy, inv_scale, mean_acc, m2_acc, positions_out, i)
+                    _record(xb, b, j, n + 1, energy, inv_scale, mean_acc, m2_acc, positions_out, i + 1)
+                    _record(xc, b, j, n + 2, energy, inv_scale, mean_acc, m2_acc, positions_out, i + 2)
+                    _record(xd, b, j, n + 3, energy, inv_scale, mean_acc, m2_acc, positions_out, i + 3)
+            positions[i], positions[i + 1] = np.int64(xa), np.int64(xb)
+            positions[i + 2], positions[i + 3] = np.int64(xc), np.int64(xd)
+            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = a0, a1, a2, a3
+            state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3] = b0, b1, b2, b3
+            state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3] = c0, c1, c2, c3
+            state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
+            i += 4
+        while i < stop:  # the last block's remainder, one walker at a time
+            x = np.uint64(positions[i])
+            s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+            for k in range(steps.size):
+                for _ in range(steps[k]):
+                    x, s0, s1, s2, s3 = _metropolis_step(x, s0, s1, s2, s3, thresh, periodic, n_sites)
+                j = record[k]
+                if j >= 0:
+                    _record(x, b, j, i - first + 1, energy, inv_scale, mean_acc, m2_acc, positions_out, i)
+            positions[i] = np.int64(x)
             state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
+            i += 1
