@@ -49,7 +49,7 @@ def sinai(
     Examples
     --------
     >>> ls = sinai(1000, seed=1)
-    >>> ls.n_sites, ls.energy[0]
+    >>> ls.n_sites, float(ls.energy[0])
     (1000, 0.0)
     """
     n_sites = check_integer("n_sites", n_sites, minimum=2)

@@ -18,7 +18,7 @@ DEFAULT_SCENE = resources.files("montecarlo") / "scenes" / "default.toml"
 def _run_file(path, out: Path, stem: str, progress: bool = True):
     from .engines import run
     from .plotting import plot_compaction
-    from .scan import scan
+    from .scans import scan
     from .scenefile import load_scene_file
 
     scene, options = load_scene_file(path)

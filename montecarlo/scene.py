@@ -100,7 +100,7 @@ class Scene:
     >>> scene = Scene(landscape=landscape.sinai(1000, seed=1), walkers=100,
     ...               protocol=Tapping(temperature=1.0, taps=1000), samples=5, seed=2)
     >>> scene.sample_taps
-    (0, 1, 6, 32, 1000)
+    (0, 1, 10, 100, 1000)
     """
 
     landscape: Landscape

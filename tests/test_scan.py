@@ -7,7 +7,7 @@ import xarray as xr
 import landscape
 import montecarlo
 from montecarlo import Scene, Tapping
-from montecarlo.scan import _point_scene, scan
+from montecarlo.scans import _point_scene, scan
 
 SCENE = Scene(landscape=landscape.sinai(300, seed=1), walkers=300,
               protocol=Tapping(temperature=1.0, taps=200), samples=10, seed=17)
