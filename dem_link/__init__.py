@@ -11,10 +11,17 @@ Quick start::
 from .material import SAFETY_FACTOR, Material
 from .packing import Packing, normalize_seed, random_packing
 from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain
-from .simulation import BlowUpError, RunResult, Simulation, resume, run
+from .simulation import BlowUpError, RunResult, Simulation, prepare, resume, run
+from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law,
+                      fit_stretched_exponential, jamming_points, shear_jamming_strain,
+                      shear_law, stretched_exponential)
+from .reference import load_reference, save_reference
 
 __all__ = [
     "Material", "SAFETY_FACTOR", "Packing", "random_packing", "normalize_seed",
     "CyclicCompression", "DeviatoricShear", "DiagonalStrain",
-    "Simulation", "run", "resume", "RunResult", "BlowUpError",
+    "Simulation", "run", "resume", "prepare", "RunResult", "BlowUpError",
+    "P_STAR_THRESHOLD", "jamming_points", "shear_jamming_strain", "cyclic_history",
+    "fit_stretched_exponential", "fit_shear_law", "stretched_exponential", "shear_law",
+    "load_reference", "save_reference",
 ]

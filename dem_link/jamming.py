@@ -8,7 +8,8 @@ Definition of the jamming point of an unloading (used throughout):
     interpolation of p* in phi between the last sample above and the first
     sample below. Since p* is linear in phi - phi_J just above jamming with
     slope of order 0.1 to 1, the threshold biases phi_J by about 1e-4 or less.
-    ``coordination_J`` is C* at the last sample above the threshold.
+    ``coordination_J`` is C* interpolated (in p*) where p* falls through
+    :data:`P_STAR_COORD` = 1e-3, slightly above jamming.
 
 The shear-jamming strain of an unjammed packing is, along a shear trace,
 the deviatoric strain eps_d where p* first rises above the threshold
@@ -34,6 +35,12 @@ log = logging.getLogger(__name__)
 
 #: Default threshold on p* = 2 <r> p / k_n below which a packing counts as unjammed.
 P_STAR_THRESHOLD = 1e-5
+
+#: ``coordination_J`` is C* interpolated where p* falls through this value during
+#: the unloading (phi about 0.002 above phi_J): the contact network is still
+#: complete there, whereas in the last few 1e-4 above phi_J it is already
+#: opening at finite strain rate.
+P_STAR_COORD = 1e-3
 
 
 def _crossing_down(x, p, th):
@@ -91,7 +98,11 @@ def jamming_points(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHOLD) ->
         x, p = phi[idx], ps[idx]
         phij[n], k = _crossing_down(x, p, threshold)
         if k >= 0:
-            cj[n] = cs[idx[k]]
+            _, kc = _crossing_down(x, p, P_STAR_COORD)
+            if kc >= 0:
+                c0, c1 = cs[idx[kc]], cs[idx[kc + 1]]
+                p0, p1 = p[kc], p[kc + 1]
+                cj[n] = c0 + (P_STAR_COORD - p0) * (c1 - c0) / (p1 - p0)
             sel = (p > threshold) & (p < 1e3 * threshold)
             sel[k + 1:] = False
             if sel.sum() >= 2:
@@ -102,7 +113,8 @@ def jamming_points(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHOLD) ->
         {"phi_J": ("cycle", phij, {"units": "1", "long_name": "jamming volume fraction "
                                    "of the unloading (p* threshold, interpolated)"}),
          "coordination_J": ("cycle", cj, {"units": "1", "long_name":
-                                          "C* at the last sample above the threshold"}),
+                                          "C* where p* falls through 1e-3, "
+                                          "slightly above jamming"}),
          "p_slope": ("cycle", slope, {"units": "1", "long_name":
                                       "d p*/d phi just above jamming"})},
         coords={"cycle": ("cycle", cycles.astype(np.int64),

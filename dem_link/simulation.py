@@ -548,3 +548,31 @@ def resume(checkpoint, *, progress: bool = False, checkpoint_every_s: float | No
                      meta["seg_index"], meta["seg_done"], samples, box0)
     return runner.go(progress=progress, checkpoint=checkpoint,
                      checkpoint_every_s=checkpoint_every_s, max_steps=max_steps)
+
+
+def prepare(packing: Packing, *, phi: float, strain_rate: float | None = None,
+            relax_steps: int = 20000, dt: float | None = None) -> Packing:
+    """Compress (or expand) isotropically to ``phi`` quickly, then relax at fixed box.
+
+    A fast preparation below jamming, not a quasi-static protocol: the
+    default volumetric strain rate is ``2e-5 / dt`` [1/s] (a strain of 2e-5
+    per step); ``relax_steps`` steps at fixed box follow.
+
+    Example:
+        >>> from dem_link import random_packing
+        >>> p = prepare(random_packing(n=100, phi=0.3, seed=0), phi=0.5, relax_steps=10)
+        >>> round(p.phi, 3)
+        0.5
+    """
+    phi = _v.real("phi", phi, positive=True, maximum=1.0)
+    relax_steps = _v.integer("relax_steps", relax_steps, minimum=0)
+    sim = Simulation(packing, dt=dt)
+    rate = 2e-5 / sim.dt if strain_rate is None else _v.real("strain_rate", strain_rate,
+                                                               positive=True)
+    ev = math.log(sim.phi / phi)  # ln V_target/V_now
+    n = int(round(abs(ev) / (rate * sim.dt)))
+    if n > 0:
+        r = ev / (n * sim.dt) / 3.0
+        sim.advance(n, (r, r, r))
+    sim.advance(relax_steps)
+    return sim.packing

@@ -1,0 +1,60 @@
+"""Generate the shipped DEM reference history ``dem_link/data/dem_reference.nc``.
+
+Parameters (recorded in the file's attrs):
+  N = 1000 spheres, the seed's material (mean radius 1 mm, w = 3, 2000 kg/m^3,
+  k_n = 5e8 kg/s^2, gamma_n = 1 kg/s, gamma_b = 0.1 kg/s), default time step
+  (shortest contact time / 50), seed 2024; random start at phi = 0.3, fast
+  preparation to phi_min = 0.60 and relaxation (20000 steps); then from that
+  same state, for each amplitude phi_max in (0.70, 0.80): 10 cycles of
+  isotropic compression to phi_max and decompression to phi_min at a
+  volumetric strain rate of 1000 1/s (strain 2e-6 per step), sampled every
+  100 steps; phi_J by the p* = 1e-5 threshold (dem_link.jamming).
+
+Run:  NUMBA_CACHE_DIR=/tmp/numba_dem python scripts/make_dem_reference.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import dem_link
+from dem_link.reference import save_reference
+
+PARAMS = dict(n=1000, seed=2024, phi_start=0.3, phi_min=0.60, phi_max=(0.70, 0.80),
+              cycles=10, strain_rate=1000.0, sample_every=100)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tiny run to test the script")
+    ap.add_argument("--out", default=str(Path(dem_link.__file__).parent / "data"
+                                         / "dem_reference.nc"))
+    args = ap.parse_args()
+    prm = dict(PARAMS)
+    if args.quick:
+        prm.update(n=200, cycles=2)
+    t0 = time.perf_counter()
+    p = dem_link.random_packing(n=prm["n"], phi=prm["phi_start"], seed=prm["seed"])
+    p = dem_link.prepare(p, phi=prm["phi_min"])
+    hist, traces = dem_link.cyclic_history(
+        p, phi_min=prm["phi_min"], phi_max=prm["phi_max"], cycles=prm["cycles"],
+        strain_rate=prm["strain_rate"], sample_every=prm["sample_every"], progress=True)
+    wall = time.perf_counter() - t0
+    fit = dem_link.fit_stretched_exponential(hist)
+    save_reference(hist, traces, args.out, extra_attrs={
+        "script": "scripts/make_dem_reference.py", "wall_time_s": round(wall, 1),
+        "script_parameters": json.dumps(prm)})
+    size = Path(args.out).stat().st_size
+    print(f"wrote {args.out}: {size / 1e6:.2f} MB, wall time {wall:.0f} s")
+    print(hist["phi_J"].to_pandas().round(4))
+    print(hist["coordination_J"].to_pandas().round(2))
+    print(fit["value"].to_pandas(), fit["stderr"].to_pandas(), sep="\n")
+
+
+if __name__ == "__main__":
+    main()
