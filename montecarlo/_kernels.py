@@ -188,3 +188,82 @@ def metropolis_advance(
             positions[i] = np.int64(x)
             state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
             i += 1
+
+
+@njit(cache=True)
+def rejection_free_tables(energy, temperature, periodic, log_stay, right_thresh):
+    """Per site: ``log_stay = log(1 - a)`` with ``a = (p_left + p_right) / 2`` the
+    probability of moving in one step, and ``right_thresh = ceil(p_right / (p_left +
+    p_right) * 2**53)``, the chance that a move goes right. Built once per stage."""
+    n = energy.size
+    for x in prange(n):
+        p = np.zeros(2)
+        for d in range(2):
+            y = x + 2 * d - 1
+            if y < 0 or y >= n:
+                if not periodic:
+                    continue
+                y = y % n
+            dv = energy[y] - energy[x]
+            p[d] = 1.0 if dv <= 0.0 else np.exp(-dv / temperature)
+        total = p[0] + p[1]
+        log_stay[x] = np.log1p(-0.5 * total)  # -inf when a = 1, 0 when a = 0
+        right_thresh[x] = np.uint64(np.ceil(p[1] / total * 2.0**53)) if total > 0.0 else 0
+
+
+@njit(cache=True, parallel=True)
+def rejection_free_advance(
+    positions, state, wait, log_stay, right_thresh, periodic, steps, record, energy, inv_scale,
+    mean_acc, m2_acc, positions_out,
+):
+    """Advance every walker through ``steps[k]`` steps per segment without simulating
+    rejected proposals.
+
+    ``wait[i]`` is the number of steps until walker i next moves (1 = at the next
+    step), drawn as ``1 + floor(log(U) / log_stay[x])`` with ``U = 1 - u`` in (0, 1]:
+    geometric with success probability a(x), exactly the law of the Metropolis
+    chain's holding time. A pending wait is carried across segments, so splitting a
+    stage never changes the result; a negative wait means "draw a new one" (the
+    caller sets it at a stage boundary, where the memoryless law makes a redraw
+    exact). The move then goes right iff ``u' < p_right / (p_left + p_right)``.
+    Recording is as in ``metropolis_advance``.
+    """
+    n_walkers = positions.shape[0]
+    n_sites = np.uint64(energy.size)
+    n_blocks = (n_walkers + BLOCK - 1) // BLOCK
+    for b in prange(n_blocks):
+        first = b * BLOCK
+        for i in range(first, min(first + BLOCK, n_walkers)):
+            x = np.uint64(positions[i])
+            s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+            w = wait[i]
+            for k in range(steps.size):
+                left = np.float64(steps[k])  # steps still to run in this segment
+                while True:
+                    if w < 0.0:
+                        ls = log_stay[x]
+                        if ls == 0.0:  # a = 0: this walker never moves at this temperature
+                            w = np.inf
+                        else:
+                            r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+                            u = 1.0 - (r >> _S11) * _TWO_M53
+                            w = 1.0 + np.floor(np.log(u) / ls)
+                    if w > left:
+                        w -= left
+                        break
+                    left -= w
+                    r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+                    right = (r >> _S11) < right_thresh[x]
+                    if right:
+                        x += _ONE
+                    else:
+                        x -= _ONE
+                    if periodic and x >= n_sites:
+                        x = _ZERO if x == n_sites else n_sites - _ONE
+                    w = -1.0
+                j = record[k]
+                if j >= 0:
+                    _record(x, b, j, i - first + 1, energy, inv_scale, mean_acc, m2_acc, positions_out, i)
+            positions[i] = np.int64(x)
+            wait[i] = w
+            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3

@@ -35,10 +35,9 @@ def _segments(scene: Scene):
     index = {t: j for j, t in enumerate(sample_taps)}
     plan, sample_steps = [], [0] * len(sample_taps)
     tap, step = 0, 0
-    if 0 in index:
-        plan.append((scene.protocol.stages()[0].temperature, [0], [index[0]]))
-    for stage in scene.protocol.stages():
-        steps, record = [], []
+    for number, stage in enumerate(scene.protocol.stages()):
+        # The initial state is recorded by an empty first segment of the first stage.
+        steps, record = ([0], [index[0]]) if number == 0 and 0 in index else ([], [])
         end = tap + stage.taps
         cuts = [t for t in sample_taps if tap < t <= end]
         for t in cuts + ([] if end in index else [end]):
@@ -84,50 +83,84 @@ def _energy_scale(energy: np.ndarray) -> float:
     return math.ldexp(1.0, math.frexp(biggest)[1] - 1)
 
 
-def _run_metropolis(scene: Scene, progress: bool) -> tuple[dict, list, dict]:
-    ls = scene.landscape
-    periodic = ls.boundary == "periodic"
-    n_samples = len(scene.sample_taps)
-    n_blocks = -(-scene.walkers // _kernels.BLOCK)
-    mean_acc = np.zeros((n_blocks, n_samples))
-    m2_acc = np.zeros((n_blocks, n_samples))
-    want_positions = "positions" in scene.observables
-    positions_out = np.empty((n_samples if want_positions else 0, scene.walkers), dtype=np.int64)
-    scale = _energy_scale(ls.energy)
-    positions, state = _initial_state(scene)
-    thresh = np.empty(2 * ls.n_sites, dtype=np.uint64)
-    plan, sample_steps = _segments(scene)
-    max_steps = max(1, _CHUNK_WALKER_STEPS // scene.walkers)
-    total = scene.walkers * sum(sum(steps) for _, steps, _ in plan)
-    with progress_bar(total, "metropolis", progress) as bar:
-        for temperature, steps, record in plan:
-            _kernels.metropolis_thresholds(ls.energy, temperature, periodic, thresh)
-            steps, record = _chunked(steps, record, max_steps)
-            for n, r in zip(steps, record):
-                _kernels.metropolis_advance(
-                    positions, state, thresh, periodic,
-                    np.array([n], dtype=np.int64), np.array([r], dtype=np.int64),
-                    ls.energy, 1.0 / scale, mean_acc, m2_acc, positions_out,
-                )
-                bar.update(n * scene.walkers)
-    counts = np.full(n_blocks, _kernels.BLOCK)
-    counts[-1] = scene.walkers - _kernels.BLOCK * (n_blocks - 1)
-    mean, var = merge_blocks(mean_acc, m2_acc, counts)
-    mean, var = mean * scale, var * scale * scale
-    data = {}
-    if "energy" in scene.observables:
-        data["energy"] = (("tap",), mean)
-        data["energy_var"] = (("tap",), var)
-    if "density" in scene.observables:
-        data["density"] = (("tap",), ls.density(mean))
-        data["density_var"] = (("tap",), var / (ls.v_mean - ls.v_min) ** 2)
-    if want_positions:
-        data["positions"] = (("tap", "walker"), positions_out)
-    return data, sample_steps, {}
+class _MetropolisStepper:
+    """Step-by-step Metropolis: one draw per step, acceptance table per stage."""
+
+    def __init__(self, ls, walkers):
+        self.thresh = np.empty(2 * ls.n_sites, dtype=np.uint64)
+
+    def stage(self, ls, temperature, periodic):
+        _kernels.metropolis_thresholds(ls.energy, temperature, periodic, self.thresh)
+
+    def advance(self, positions, state, periodic, steps, record, ls, inv_scale, mean_acc, m2_acc, positions_out):
+        _kernels.metropolis_advance(positions, state, self.thresh, periodic, steps, record, ls.energy,
+                                    inv_scale, mean_acc, m2_acc, positions_out)
+
+
+class _RejectionFreeStepper:
+    """Rejection-free sampling of the same chain: a geometric holding time per visit."""
+
+    def __init__(self, ls, walkers):
+        self.log_stay = np.empty(ls.n_sites)
+        self.right_thresh = np.empty(ls.n_sites, dtype=np.uint64)
+        self.wait = np.empty(walkers)
+
+    def stage(self, ls, temperature, periodic):
+        _kernels.rejection_free_tables(ls.energy, temperature, periodic, self.log_stay, self.right_thresh)
+        self.wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
+
+    def advance(self, positions, state, periodic, steps, record, ls, inv_scale, mean_acc, m2_acc, positions_out):
+        _kernels.rejection_free_advance(positions, state, self.wait, self.log_stay, self.right_thresh, periodic,
+                                        steps, record, ls.energy, inv_scale, mean_acc, m2_acc, positions_out)
+
+
+def _run_sampler(stepper_class, name):
+    def run_engine(scene: Scene, progress: bool):
+        ls = scene.landscape
+        periodic = ls.boundary == "periodic"
+        n_samples = len(scene.sample_taps)
+        n_blocks = -(-scene.walkers // _kernels.BLOCK)
+        mean_acc = np.zeros((n_blocks, n_samples))
+        m2_acc = np.zeros((n_blocks, n_samples))
+        want_positions = "positions" in scene.observables
+        positions_out = np.empty((n_samples if want_positions else 0, scene.walkers), dtype=np.int64)
+        scale = _energy_scale(ls.energy)
+        positions, state = _initial_state(scene)
+        stepper = stepper_class(ls, scene.walkers)
+        plan, sample_steps = _segments(scene)
+        max_steps = max(1, _CHUNK_WALKER_STEPS // scene.walkers)
+        total = scene.walkers * sum(sum(steps) for _, steps, _ in plan)
+        with progress_bar(total, name, progress) as bar:
+            for temperature, steps, record in plan:
+                stepper.stage(ls, temperature, periodic)
+                steps, record = _chunked(steps, record, max_steps)
+                for n, r in zip(steps, record):
+                    stepper.advance(positions, state, periodic, np.array([n], dtype=np.int64),
+                                    np.array([r], dtype=np.int64), ls, 1.0 / scale, mean_acc, m2_acc, positions_out)
+                    bar.update(n * scene.walkers)
+        counts = np.full(n_blocks, _kernels.BLOCK)
+        counts[-1] = scene.walkers - _kernels.BLOCK * (n_blocks - 1)
+        mean, var = merge_blocks(mean_acc, m2_acc, counts)
+        mean, var = mean * scale, var * scale * scale
+        data = {}
+        if "energy" in scene.observables:
+            data["energy"] = (("tap",), mean)
+            data["energy_var"] = (("tap",), var)
+        if "density" in scene.observables:
+            data["density"] = (("tap",), ls.density(mean))
+            data["density_var"] = (("tap",), var / (ls.v_mean - ls.v_min) ** 2)
+        if want_positions:
+            data["positions"] = (("tap", "walker"), positions_out)
+        return data, sample_steps, {}
+
+    return run_engine
 
 
 #: Engines by name. Each takes (scene, progress) and returns (data, sample_steps, attrs).
-ENGINES = {"metropolis": _run_metropolis}
+ENGINES = {
+    "metropolis": _run_sampler(_MetropolisStepper, "metropolis"),
+    "rejection_free": _run_sampler(_RejectionFreeStepper, "rejection_free"),
+}
 
 
 def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = None) -> xr.Dataset:
@@ -137,10 +170,14 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     ----------
     scene : Scene
     engine : str
-        One of ``ENGINES``: "metropolis" samples the chain step by step.
+        One of ``ENGINES``: "metropolis" samples the chain step by step;
+        "rejection_free" samples the same chain exactly by drawing, at each
+        visit, the geometric number of steps before the walker moves and the
+        direction of the move: far faster when acceptance is low (cold scenes),
+        slower when most proposals are accepted.
     progress : bool or None
         Show a progress bar (tqdm, if installed); None shows one when the run
-        has more than 1e9 walker-steps.
+        has at least 2e8 walker-steps (about a second).
 
     Returns
     -------
@@ -164,7 +201,7 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     check_choice("engine", engine, tuple(ENGINES))
     if progress is None:
         steps = sum(s.taps * s.steps_per_tap for s in scene.protocol.stages())
-        progress = scene.walkers * steps > 10**9
+        progress = scene.walkers * steps >= 2 * 10**8
     log.debug("running %s with engine %s", scene, engine)
     data, sample_steps, attrs = ENGINES[engine](scene, bool(progress))
     return build_dataset(scene, engine=engine, sample_steps=sample_steps, data=data, extra_attrs=attrs)

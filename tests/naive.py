@@ -113,3 +113,52 @@ def exact_distributions(energy, boundary, temperature, start_distribution, sampl
 def boltzmann(energy, temperature) -> np.ndarray:
     w = np.exp(-(np.asarray(energy) - np.min(energy)) / temperature)
     return w / w.sum()
+
+
+def rejection_free_trajectories(energy, boundary, temperature, steps_per_tap, taps, key, walkers, start):
+    """Positions after every tap of the same chain, sampled without rejections.
+
+    At each visit of site x: a = (p_left + p_right)/2 is the chance to move in a
+    step; the number of steps until the move is 1 + floor(log(U)/log(1 - a)) with
+    U = 1 - u, and a move goes right if u' < p_right/(p_left + p_right). A wait
+    that overruns a tap carries over (the whole run is one temperature stage).
+    """
+    n = len(energy)
+
+    def neighbour(x, d):
+        y = x + d
+        if boundary == "periodic":
+            return y % n
+        return y if 0 <= y < n else None
+
+    out = np.empty((taps + 1, walkers), dtype=np.int64)
+    for w in range(walkers):
+        s = walker_state(key, w)
+        if isinstance(start, str):
+            x = min(int((xoshiro_next(s) >> 11) * 2.0**-53 * n), n - 1)
+        else:
+            x = int(start[w]) if np.ndim(start) else int(start)
+        out[0, w] = x
+        wait = None
+        for tap in range(1, taps + 1):
+            left = steps_per_tap
+            while True:
+                left_site, right_site = neighbour(x, -1), neighbour(x, +1)
+                p_left = 0.0 if left_site is None else acceptance(energy, x, left_site, temperature)
+                p_right = 0.0 if right_site is None else acceptance(energy, x, right_site, temperature)
+                if wait is None:
+                    a = 0.5 * (p_left + p_right)
+                    if a == 0.0:
+                        wait = math.inf
+                    else:
+                        u = 1.0 - (xoshiro_next(s) >> 11) * 2.0**-53  # drawn even when a = 1
+                        wait = 1 if a == 1.0 else 1 + math.floor(math.log(u) / math.log1p(-a))
+                if wait > left:
+                    wait -= left
+                    break
+                left -= wait
+                go_right = (xoshiro_next(s) >> 11) * 2.0**-53 < p_right / (p_left + p_right)
+                x = right_site if go_right else left_site
+                wait = None
+            out[tap, w] = x
+    return out

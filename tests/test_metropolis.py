@@ -1,4 +1,5 @@
-"""The Metropolis engine against its plain twin, the exact chain and equilibrium."""
+"""The sampling engines (metropolis, rejection_free) against plain twins, the exact
+chain and equilibrium."""
 
 import numba
 import numpy as np
@@ -27,17 +28,22 @@ def test_xoshiro_reference_vector():
     assert [naive.xoshiro_next(s) for _ in range(2)] == [11520, 0]
 
 
+ENGINES = ["metropolis", "rejection_free"]
+TWINS = {"metropolis": naive.metropolis_trajectories, "rejection_free": naive.rejection_free_trajectories}
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
 @pytest.mark.parametrize("start", ["uniform", 3, "array"])
-def test_kernel_matches_plain_twin(boundary, start):
+def test_kernel_matches_plain_twin(engine, boundary, start):
     ls = landscape.sinai(40, step=1.0, boundary=boundary, seed=7)
     walkers = 300  # more than one accumulation block
     if start == "array":
         start = np.random.default_rng(0).integers(0, 40, walkers)
     scene = _scene(ls, walkers=walkers, taps=60, temperature=0.8, steps_per_tap=3, start=start,
                    samples=range(61), observables=("energy", "positions"))
-    ds = montecarlo.run(scene)
-    twin = naive.metropolis_trajectories(ls.energy, boundary, 0.8, 3, 60, child_key(scene.seed), walkers, start)
+    ds = montecarlo.run(scene, engine=engine)
+    twin = TWINS[engine](ls.energy, boundary, 0.8, 3, 60, child_key(scene.seed), walkers, start)
     np.testing.assert_array_equal(ds.positions.values, twin)
     # The accumulated mean and variance are those of the recorded positions.
     e = ls.energy[twin]
@@ -57,8 +63,9 @@ EXACT_CASES = [
 ]
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", EXACT_CASES, ids=[f"L{c[0]}-{c[1]}-{c[2]}-T{c[3]}-spt{c[4]}" for c in EXACT_CASES])
-def test_mean_energy_matches_exact_chain(case):
+def test_mean_energy_matches_exact_chain(case, engine):
     n, boundary, increments, temperature, spt, start = case
     ls = landscape.sinai(n, step=1.0, boundary=boundary, increments=increments, seed=n)
     walkers = 20_000  # enough power to see a 10 % error in T at 300 taps
@@ -71,7 +78,7 @@ def test_mean_energy_matches_exact_chain(case):
         p0 = np.eye(n)[start]
     scene = _scene(ls, walkers=walkers, taps=300, temperature=temperature, steps_per_tap=spt,
                    start=start, samples=15)
-    ds = montecarlo.run(scene)
+    ds = montecarlo.run(scene, engine=engine)
     p = naive.exact_distributions(ls.energy, boundary, temperature, p0, ds.step.values)
     mean = p @ ls.energy
     sd = np.sqrt(np.maximum(p @ ls.energy**2 - mean**2, 0.0))
@@ -84,8 +91,9 @@ def test_mean_energy_matches_exact_chain(case):
     np.testing.assert_allclose(ds.density.values, ls.density(ds.energy.values))
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
-def test_equilibrium_is_boltzmann(boundary):
+def test_equilibrium_is_boltzmann(boundary, engine):
     n, temperature, taps = 20, 1.0, 20_000
     ls = landscape.sinai(n, step=0.3, boundary=boundary, seed=21)
     pi = naive.boltzmann(ls.energy, temperature)
@@ -98,38 +106,41 @@ def test_equilibrium_is_boltzmann(boundary):
     assert (walkers * pi).min() > 5
     scene = _scene(ls, walkers=walkers, taps=taps, temperature=temperature, samples=[taps],
                    observables=("positions",), seed=99)
-    sites = montecarlo.run(scene).positions.values[-1]
+    sites = montecarlo.run(scene, engine=engine).positions.values[-1]
     counts = np.bincount(sites, minlength=n)
     _, pvalue = scipy.stats.chisquare(counts, walkers * pi)
     assert pvalue > 1e-3
 
 
-def _small_run(seed=5, **kw):
+def _small_run(seed=5, engine="metropolis", **kw):
     ls = landscape.sinai(500, seed=1)
     scene = _scene(ls, walkers=1000, taps=2000, seed=seed, observables=("density", "energy", "positions"), **kw)
-    return montecarlo.run(scene)
+    return montecarlo.run(scene, engine=engine)
 
 
-def test_same_result_with_one_and_two_threads():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_same_result_with_one_and_two_threads(engine):
     assert numba.config.NUMBA_NUM_THREADS >= 2
     try:
         numba.set_num_threads(1)
-        one = _small_run()
+        one = _small_run(engine=engine)
         numba.set_num_threads(2)
-        two = _small_run()
+        two = _small_run(engine=engine)
     finally:
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     xr.testing.assert_identical(one, two)
 
 
-def test_same_result_however_chunked(monkeypatch):
-    whole = _small_run()
+@pytest.mark.parametrize("engine", ENGINES)
+def test_same_result_however_chunked(monkeypatch, engine):
+    whole = _small_run(engine=engine)
     monkeypatch.setattr(engines, "_CHUNK_WALKER_STEPS", 1)  # one step per kernel call
-    xr.testing.assert_identical(whole, _small_run())
+    xr.testing.assert_identical(whole, _small_run(engine=engine))
 
 
-def test_different_seeds_differ():
-    a, b = _small_run(seed=5), _small_run(seed=6)
+@pytest.mark.parametrize("engine", ENGINES)
+def test_different_seeds_differ(engine):
+    a, b = _small_run(seed=5, engine=engine), _small_run(seed=6, engine=engine)
     assert not np.array_equal(a.positions.values, b.positions.values)
     assert not np.array_equal(a.energy.values, b.energy.values)
 
@@ -147,3 +158,17 @@ def test_reflecting_walls_are_never_crossed():
     ds = montecarlo.run(_scene(ls, walkers=500, taps=200, temperature=3.0, samples=range(201),
                                observables=("positions",)))
     assert ds.positions.min() >= 0 and ds.positions.max() <= 4
+
+
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+@pytest.mark.parametrize("temperature, steps", [(1.0, 7), (0.4, 50), (3.0, 400)])
+def test_rejection_free_and_metropolis_positions_agree(boundary, temperature, steps):
+    """Two-sample KS on final positions after a fixed step count (independent seeds)."""
+    ls = landscape.sinai(200, step=1.0, boundary=boundary, seed=13)
+    runs = [montecarlo.run(_scene(ls, walkers=20_000, taps=steps, temperature=temperature, start=100,
+                                  samples=[steps], observables=("positions",), seed=seed), engine=engine)
+            for seed, engine in ((1, "metropolis"), (2, "rejection_free"))]
+    a, b = (r.positions.values[-1] for r in runs)
+    # Discrete positions make KS conservative; a true difference of the laws of
+    # 1 % in any CDF value would give p ~ 1e-3 at this sample size.
+    assert scipy.stats.ks_2samp(a, b).pvalue > 1e-3
