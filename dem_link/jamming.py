@@ -158,7 +158,8 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
                   checkpoint=ck)
         traces[float(a)] = res.trace
         hists.append(jamming_points(res.trace, threshold=threshold))
-    hist = xr.concat(hists, dim=xr.DataArray(amps, dims="phi_max"), combine_attrs="drop")
+    hist = xr.concat(hists, dim=xr.DataArray(amps, dims="phi_max"), combine_attrs="override")
+    hist.attrs.clear()
     hist["phi_max"].attrs.update(units="1", long_name="over-compression amplitude phi_max")
     params = json.loads(traces[float(amps[0])].attrs["parameters"])
     params["protocol"]["phi_max"] = [float(a) for a in amps]

@@ -45,7 +45,7 @@ def main():
         p, phi_min=prm["phi_min"], phi_max=prm["phi_max"], cycles=prm["cycles"],
         strain_rate=prm["strain_rate"], sample_every=prm["sample_every"], progress=True)
     wall = time.perf_counter() - t0
-    fit = dem_link.fit_stretched_exponential(hist)
+    fit = dem_link.fit_stretched_exponential(hist, fixed={"mu": 1.0})  # the seed's mu
     save_reference(hist, traces, args.out, extra_attrs={
         "script": "scripts/make_dem_reference.py", "wall_time_s": round(wall, 1),
         "script_parameters": json.dumps(prm)})
@@ -53,6 +53,7 @@ def main():
     print(f"wrote {args.out}: {size / 1e6:.2f} MB, wall time {wall:.0f} s")
     print(hist["phi_J"].to_pandas().round(4))
     print(hist["coordination_J"].to_pandas().round(2))
+    print("stretched exponential, mu fixed at 1:")
     print(fit["value"].to_pandas(), fit["stderr"].to_pandas(), sep="\n")
 
 

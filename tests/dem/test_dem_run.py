@@ -1,0 +1,172 @@
+"""Protocol runs: traces, NetCDF, checkpoint/resume, shear, threads, jamming, fits, reference."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+import xarray as xr
+
+import dem_link
+from dem_link import (CyclicCompression, DeviatoricShear, DiagonalStrain, prepare,
+                      random_packing, resume, run)
+from dem_link.jamming import (fit_shear_law, fit_stretched_exponential, jamming_points,
+                              shear_jamming_law, shear_jamming_strain,
+                              stretched_exponential)
+from dem_link.protocols import STAGE_LOAD, STAGE_UNLOAD
+
+
+@pytest.fixture(scope="module")
+def start():
+    return prepare(random_packing(n=120, phi=0.3, seed=4), phi=0.58, relax_steps=2000)
+
+
+def fast_cycles(cycles=2):
+    # fast rate (strain 2e-5 per step): a functional check, not quasi-static physics
+    rate = 2e-5 / dem_link.Material().default_time_step()
+    return CyclicCompression(phi_min=0.58, phi_max=0.70, cycles=cycles, strain_rate=rate)
+
+
+def test_trace_contents_and_netcdf_roundtrip(start, tmp_path):
+    res = run(start, fast_cycles(), sample_every=200)
+    tr = res.trace
+    assert res.complete
+    for name in list(tr.data_vars) + list(tr.coords):
+        assert "units" in tr[name].attrs and "long_name" in tr[name].attrs, name
+    params = json.loads(tr.attrs["parameters"])
+    assert params["protocol"]["phi_max"] == 0.70 and params["n"] == 120
+    assert tr.attrs["version"] == dem_link.simulation.package_version()
+    assert np.all(np.diff(tr["step"].values) > 0)
+    assert tr["phi"].max() == pytest.approx(0.70, abs=1e-4)
+    assert tr["phi"].values[-1] == pytest.approx(0.58, abs=1e-4)
+    assert set(np.unique(tr["stage"])) == {STAGE_LOAD, STAGE_UNLOAD}
+    assert tr["pressure"].values == pytest.approx(
+        tr["pressure_static"].values + tr["pressure_kinetic"].values)
+    path = tmp_path / "trace.nc"
+    tr.to_netcdf(path)
+    with xr.open_dataset(path) as back:
+        xr.testing.assert_identical(back.load(), tr)
+    hist = jamming_points(tr)
+    assert list(hist["cycle"].values) == [1, 2]
+    hist.to_netcdf(tmp_path / "hist.nc")
+
+
+def test_checkpoint_resume_equals_uninterrupted(start, tmp_path):
+    proto = fast_cycles(1)
+    full = run(start, proto, sample_every=150)
+    ck = tmp_path / "run.npz"
+    part = run(start, proto, sample_every=150, checkpoint=ck, max_steps=3333)
+    assert not part.complete and part.packing.step == start.step + 3333
+    rest = resume(ck)
+    assert rest.complete
+    xr.testing.assert_identical(rest.trace, full.trace)
+    assert np.array_equal(rest.packing.positions, full.packing.positions)
+    assert np.array_equal(rest.packing.velocities, full.packing.velocities)
+    again = resume(ck)  # a finished checkpoint returns its result at once
+    xr.testing.assert_identical(again.trace, full.trace)
+
+
+def test_results_independent_of_thread_count(start):
+    proto = DiagonalStrain(rates=(-300.0, 100.0, 0.0), duration=2000 * 2.0e-9)
+    old = numba.get_num_threads()
+    try:
+        out = []
+        for t in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(t)
+            out.append(run(start, proto, sample_every=500).packing)
+    finally:
+        numba.set_num_threads(old)
+    assert np.array_equal(out[0].positions, out[1].positions)
+    assert np.array_equal(out[0].velocities, out[1].velocities)
+
+
+def test_shear_conserves_volume_and_general_rates(start):
+    res = run(start, DeviatoricShear(strain_rate=2e3, max_strain=0.02), sample_every=500)
+    tr = res.trace
+    assert np.ptp(tr["phi"].values) < 1e-12  # diag(1, 0, -1) keeps the volume
+    strain = tr["strain"].values[-1]
+    assert strain[1] == 0.0 and strain[0] == pytest.approx(-strain[2])
+    assert tr["eps_d"].values[-1] == pytest.approx(0.02, rel=1e-3)
+    assert strain[0] == pytest.approx(0.02 / np.sqrt(3), rel=1e-3)
+    res = run(start, DiagonalStrain(rates=(100.0, -50.0, 0.0), duration=2e-5), sample_every=500)
+    assert res.packing.box / start.box == pytest.approx(np.exp(np.array([100.0, -50.0, 0.0])
+                                                               * 2e-5), rel=1e-3)
+
+
+def synthetic_trace(phi_j, slope, cycles=3):
+    """Hand-made trace: p* = slope (phi - phi_J) above phi_J, 0 below."""
+    phis, ps, cyc, stg = [], [], [], []
+    for m in range(1, cycles + 1):
+        up = np.linspace(0.6, 0.7, 101)
+        dn = up[::-1][1:]
+        for ph, s in ((up, STAGE_LOAD), (dn, STAGE_UNLOAD)):
+            phis.append(ph)
+            ps.append(np.maximum(slope * (ph - phi_j[m - 1]), 0.0))
+            cyc.append(np.full(ph.size, m))
+            stg.append(np.full(ph.size, s))
+    phi, p = np.concatenate(phis), np.concatenate(ps)
+    return xr.Dataset({"phi": ("step", phi), "p_star": ("step", p),
+                       "coordination": ("step", np.where(p > 0, 6.0 + 10 * p, 0.0)),
+                       "cycle": ("step", np.concatenate(cyc)),
+                       "stage": ("step", np.concatenate(stg)),
+                       "eps_d": ("step", np.linspace(0, 0.3, phi.size))})
+
+
+def test_jamming_points_on_synthetic_trace():
+    phi_j = [0.651, 0.654, 0.660]  # on the sample grid, so p* is linear between samples
+    hist = jamming_points(synthetic_trace(phi_j, 0.5))
+    # the threshold 1e-5 sits 2e-5 above phi_J for slope 0.5; linear interpolation is exact
+    assert hist["phi_J"].values == pytest.approx(np.array(phi_j) + 1e-5 / 0.5, abs=1e-12)
+    assert hist["p_slope"].values == pytest.approx(0.5, rel=1e-9)
+    assert hist["coordination_J"].values == pytest.approx(6.01, abs=1e-9)
+    tr = synthetic_trace(phi_j, 0.5)
+    eps = tr["eps_d"].values
+    tr["p_star"] = ("step", np.maximum(0.01 * (eps - 0.1), 0.0))
+    assert shear_jamming_strain(tr, threshold=1e-5) == pytest.approx(0.1 + 1e-3, abs=1e-9)
+
+
+def test_fits_recover_known_parameters():
+    rng = np.random.default_rng(0)
+    m = np.arange(1, 31)
+    true = (0.668, 0.656, 1.0, 0.3)
+    noise = 2e-5
+    y = stretched_exponential(m, *true) + rng.normal(0, noise, m.size)
+    hist = xr.Dataset({"phi_J": ("cycle", y)}, coords={"cycle": m})
+    fit = fit_stretched_exponential(hist, fixed={"mu": 1.0})
+    val, err = fit["value"].values, fit["stderr"].values
+    assert err[2] == 0.0 and np.all(err[[0, 1, 3]] > 0)
+    # basis: the truth lies within 4 standard errors (a 4-sigma deviation is ~6e-5 likely)
+    assert np.all(np.abs(val - true) <= 4 * err + 1e-15)
+    phi = np.linspace(0.64, 0.655, 16)
+    eps = shear_jamming_law(phi, 0.66, 0.63, 0.08, 1.37) * (1 + rng.normal(0, 1e-3, phi.size))
+    f2 = fit_shear_law(phi, eps, phi_j0=0.66)
+    assert np.all(np.abs(f2["value"].values - [0.63, 0.08, 1.37])
+                  <= 4 * f2["stderr"].values + 1e-12)
+
+
+def test_shipped_reference():
+    path = Path(dem_link.__file__).parent / "data" / "dem_reference.nc"
+    assert path.stat().st_size < 2e6
+    ref = dem_link.load_reference()
+    assert ref.sizes["cycle"] >= 10 and ref.sizes["phi_max"] >= 2
+    assert ref.attrs["n_particles"] >= 1000
+    assert "scripts/make_dem_reference.py" in ref.attrs["script"]
+    assert np.all(np.isfinite(ref["phi_J"]))
+    assert np.all((ref["phi_J"] > 0.64) & (ref["phi_J"] < 0.68))
+    for name in list(ref.data_vars) + list(ref.coords):
+        assert "units" in ref[name].attrs and "long_name" in ref[name].attrs, name
+
+
+def test_cli_small_job(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=os.environ.get("NUMBA_CACHE_DIR", "/tmp/numba_dem"))
+    cmd = [sys.executable, "-m", "dem_link", "--n", "100", "--cycles", "1", "--phi-max", "0.68",
+           "--strain-rate", "20000", "--out", str(tmp_path), "--quiet"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "dem_history.png").stat().st_size > 1000
+    with xr.open_dataset(tmp_path / "dem_history.nc") as h:
+        assert h.sizes["cycle"] == 1
