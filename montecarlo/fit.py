@@ -1,0 +1,425 @@
+"""Fits of compaction curves to the laws of REFERENCE.md section 2.
+
+Three laws share one engine, :func:`fit_law`, built on ``scipy.optimize.curve_fit``:
+
+- :func:`knight`: Knight et al. (1995), ``rho(t) = rho_f - delta_rho_inf / [1 + B ln(1 + t/tau)]``;
+- :func:`kww`: the stretched exponential of Philippe & Bideau (2002),
+  ``rho(n) = rho_inf - (rho_inf - rho_0) exp[-(n/tau)^beta]``;
+- :func:`loglinear`: ``rho(t) = a + b ln(t / t0)`` with ``t0 = 1`` in the units
+  of ``t`` (pinned: ``a`` and ``t0`` are not separately identifiable).
+
+Each fits along one dimension (``dim``, the taps) and broadcasts over all
+others, and returns an ``xarray.Dataset`` with a ``parameter`` dimension:
+``value``, ``stderr``, ``covariance`` (over ``parameter`` and ``parameter_2``),
+the ``fitted`` curve over ``dim``, and ``chi_square``, ``reduced_chi_square``,
+``degrees_of_freedom``, ``r_squared``. A point whose fit fails has NaN in all
+of these and ``converged = False`` (and a logged warning).
+
+>>> import numpy as np, xarray as xr
+>>> taps = np.array([1, 3, 10, 30, 100, 300, 1000, 3000, 10000])
+>>> rho = 0.60 + 0.005 * np.log(taps)
+>>> data = xr.DataArray(rho, dims="tap", coords={"tap": taps}, attrs={"units": "1"})
+>>> result = loglinear(data)
+>>> bool(result.converged), np.round(result.value.values, 4).tolist()
+(True, [0.6, 0.005])
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import numbers
+import warnings
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import xarray as xr
+from scipy.optimize import OptimizeWarning, curve_fit
+
+from landscape import __version__
+from landscape.checks import check_real
+
+__all__ = ["Law", "LAWS", "fit_law", "knight", "kww", "loglinear"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Law:
+    """A compaction law ``function(t, *parameters)`` and how to start fitting it.
+
+    ``parameter_units`` says, per parameter, ``"data"`` (the units of the data),
+    ``"dim"`` (the units of the fitted coordinate) or ``"1"``. ``start(t, y, w)``
+    returns starting values from the data (``w`` the weights ``1/sigma^2``);
+    ``bounds`` holds the default ``(lower, upper)`` per parameter. ``t_positive``
+    says whether the law needs ``t > 0`` (else ``t >= 0``).
+    """
+
+    name: str
+    formula: str
+    parameters: tuple[str, ...]
+    long_names: tuple[str, ...]
+    parameter_units: tuple[str, ...]
+    function: Callable[..., np.ndarray]
+    start: Callable[[np.ndarray, np.ndarray, np.ndarray], list[float]]
+    bounds: tuple[tuple[float, float], ...]
+    t_positive: bool = False
+
+
+def _linear_on_grid(shapes: np.ndarray, y: np.ndarray, w: np.ndarray):
+    """Weighted least squares of ``y ≈ c0 + c1 * shape`` for each row of ``shapes``.
+
+    Returns the index of the best row and its ``(c0, c1)``: the linear
+    parameters are solved exactly, so only the shape parameters need a grid.
+    """
+    total = w.sum()
+    mean_y = (w * y).sum() / total
+    mean_h = (shapes * w).sum(axis=1) / total
+    dh = shapes - mean_h[:, None]
+    s_hh = (w * dh**2).sum(axis=1)
+    s_hy = (w * dh * (y - mean_y)).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        explained = np.where(s_hh > 0, s_hy**2 / s_hh, -np.inf)
+    best = int(np.argmax(explained))
+    c1 = s_hy[best] / s_hh[best] if s_hh[best] > 0 else 0.0
+    return best, mean_y - c1 * mean_h[best], c1
+
+
+def _time_grid(t: np.ndarray, num: int = 21) -> np.ndarray:
+    """Log-spaced time scales spanning the positive times of the data, a decade beyond each end."""
+    positive = t[t > 0]
+    return np.geomspace(positive.min() / 10.0, positive.max() * 10.0, num)
+
+
+def _knight_function(t, rho_f, delta_rho_inf, b, tau):
+    return rho_f - delta_rho_inf / (1.0 + b * np.log1p(t / tau))
+
+
+def _knight_start(t, y, w):
+    grid = list(itertools.product(_time_grid(t), np.geomspace(1e-2, 1e2, 21)))
+    shapes = np.array([1.0 / (1.0 + b * np.log1p(t / tau)) for tau, b in grid])
+    best, c0, c1 = _linear_on_grid(shapes, y, w)
+    tau, b = grid[best]
+    return [c0, -c1, b, tau]
+
+
+def _kww_function(n, rho_inf, rho_0, tau, beta):
+    return rho_inf - (rho_inf - rho_0) * np.exp(-((n / tau) ** beta))
+
+
+def _kww_start(t, y, w):
+    grid = list(itertools.product(_time_grid(t), np.geomspace(0.1, 3.0, 15)))
+    shapes = np.array([np.exp(-((t / tau) ** beta)) for tau, beta in grid])
+    best, c0, c1 = _linear_on_grid(shapes, y, w)
+    tau, beta = grid[best]
+    return [c0, c0 + c1, tau, beta]
+
+
+def _loglinear_function(t, a, b):
+    return a + b * np.log(t)
+
+
+def _loglinear_start(t, y, w):
+    _, c0, c1 = _linear_on_grid(np.log(t)[None, :], y, w)
+    return [c0, c1]
+
+
+_OPEN = (-np.inf, np.inf)
+_POSITIVE = (0.0, np.inf)
+
+#: The laws by name.
+LAWS = {
+    "knight": Law(
+        name="knight",
+        formula="rho(t) = rho_f - delta_rho_inf / [1 + B ln(1 + t/tau)]",
+        parameters=("rho_f", "delta_rho_inf", "B", "tau"),
+        long_names=(
+            "final (t -> infinity) density", "total density change (rho_f - rho(0))",
+            "logarithmic rate B", "time scale tau",
+        ),
+        parameter_units=("data", "data", "1", "dim"),
+        function=_knight_function,
+        start=_knight_start,
+        bounds=(_OPEN, _OPEN, _POSITIVE, _POSITIVE),
+    ),
+    "kww": Law(
+        name="kww",
+        formula="rho(n) = rho_inf - (rho_inf - rho_0) exp[-(n/tau)^beta]",
+        parameters=("rho_inf", "rho_0", "tau", "beta"),
+        long_names=("asymptotic density", "initial density", "relaxation time tau", "stretching exponent beta"),
+        parameter_units=("data", "data", "dim", "1"),
+        function=_kww_function,
+        start=_kww_start,
+        bounds=(_OPEN, _OPEN, _POSITIVE, _POSITIVE),
+    ),
+    "loglinear": Law(
+        name="loglinear",
+        formula="rho(t) = a + b ln(t / t0), t0 = 1 in the units of t",
+        parameters=("a", "b"),
+        long_names=("density at t = t0 = 1", "density gained per e-fold of t"),
+        parameter_units=("data", "data"),
+        function=_loglinear_function,
+        start=_loglinear_start,
+        bounds=(_OPEN, _OPEN),
+        t_positive=True,
+    ),
+}
+
+
+def knight(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+    """Fit Knight's law ``rho(t) = rho_f - delta_rho_inf / [1 + B ln(1 + t/tau)]`` along ``dim``.
+
+    Parameters ``rho_f`` and ``delta_rho_inf`` [units of data], ``B`` [1] and
+    ``tau`` [units of ``dim``]; ``rho(0) = rho_f - delta_rho_inf``. Needs
+    ``t >= 0``. See :func:`fit_law` for the arguments and the result.
+
+    >>> import numpy as np, xarray as xr
+    >>> taps = np.unique(np.geomspace(1, 1e5, 30).round())
+    >>> rho = 0.635 - 0.05 / (1 + 0.8 * np.log1p(taps / 5.0))
+    >>> data = xr.DataArray(rho, dims="tap", coords={"tap": taps})
+    >>> np.round(knight(data).value.values, 4).tolist()
+    [0.635, 0.05, 0.8, 5.0]
+    """
+    return fit_law(data, LAWS["knight"], dim=dim, sigma=sigma, p0=p0, bounds=bounds)
+
+
+def kww(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+    """Fit the stretched exponential ``rho(n) = rho_inf - (rho_inf - rho_0) exp[-(n/tau)^beta]`` along ``dim``.
+
+    Parameters ``rho_inf`` and ``rho_0`` [units of data], ``tau`` [units of
+    ``dim``] and ``beta`` [1]. Needs ``n >= 0``. See :func:`fit_law`.
+
+    >>> import numpy as np, xarray as xr
+    >>> taps = np.unique(np.geomspace(1, 1e5, 30).round())
+    >>> rho = 0.63 - (0.63 - 0.59) * np.exp(-(taps / 300.0) ** 0.6)
+    >>> data = xr.DataArray(rho, dims="tap", coords={"tap": taps})
+    >>> np.round(kww(data).value.values, 4).tolist()
+    [0.63, 0.59, 300.0, 0.6]
+    """
+    return fit_law(data, LAWS["kww"], dim=dim, sigma=sigma, p0=p0, bounds=bounds)
+
+
+def loglinear(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+    """Fit ``rho(t) = a + b ln(t)`` (``t0 = 1`` in the units of ``dim``) along ``dim``.
+
+    Parameters ``a`` and ``b`` [units of data]. Needs ``t > 0``. See :func:`fit_law`.
+    """
+    return fit_law(data, LAWS["loglinear"], dim=dim, sigma=sigma, p0=p0, bounds=bounds)
+
+
+def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+    """Fit ``law`` to ``data`` along ``dim``, separately at every point of the other dims.
+
+    Parameters
+    ----------
+    data : xarray.DataArray
+        Finite values with a numeric coordinate along ``dim`` [any units, taken
+        from ``data.attrs["units"]``].
+    law : Law
+        One of :data:`LAWS` or a law of your own.
+    dim : str
+        The dimension to fit along; at least one more distinct coordinate
+        value than the law has parameters.
+    sigma : float, xarray.DataArray or None
+        Standard deviation of each data value [units of data], > 0; a DataArray
+        is broadcast against ``data``. Given, the covariance is absolute
+        (``absolute_sigma=True``) and ``chi_square`` is ``sum(((y - f) / sigma)^2)``;
+        left out, every value has weight 1, the covariance is scaled by the
+        residual variance and ``chi_square`` is the residual sum of squares.
+    p0 : dict, optional
+        Starting values by parameter name; the others start from the data
+        (a grid over the shape parameters, the linear ones solved exactly).
+    bounds : dict, optional
+        ``(lower, upper)`` by parameter name, replacing the law's defaults.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``value``, ``stderr`` (other dims, ``parameter``), ``covariance`` (other
+        dims, ``parameter``, ``parameter_2``), ``fitted`` (the dims of ``data``),
+        ``chi_square``, ``reduced_chi_square``, ``r_squared``, ``converged``
+        (other dims) and ``degrees_of_freedom``; the units of each parameter
+        are in the ``parameter_units`` coordinate.
+    """
+    t, y, w, start, lower, upper, weighted = _checked_inputs(data, law, dim, sigma, p0, bounds)
+    n_points, n_times = y.shape
+    n_par = len(law.parameters)
+    value = np.full((n_points, n_par), np.nan)
+    covariance = np.full((n_points, n_par, n_par), np.nan)
+    fitted = np.full((n_points, n_times), np.nan)
+    converged = np.zeros(n_points, dtype=bool)
+    for i in range(n_points):
+        guess = np.array([law.start(t, y[i], w[i])[k] if start[k] is None else start[k] for k in range(n_par)])
+        guess = np.clip(guess, lower, upper)  # a data-derived start outside user bounds moves onto them
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", OptimizeWarning)
+                popt, pcov = curve_fit(
+                    law.function, t, y[i], p0=guess, sigma=None if not weighted else 1.0 / np.sqrt(w[i]),
+                    absolute_sigma=weighted, bounds=(lower, upper), method="trf", x_scale="jac",
+                )
+        except (RuntimeError, ValueError, OptimizeWarning, np.linalg.LinAlgError) as exc:
+            logger.warning("%s fit failed at point %d: %s", law.name, i, exc)
+            continue
+        if not (np.all(np.isfinite(popt)) and _identifiable(pcov)):
+            logger.warning("%s fit at point %d left parameters undetermined (singular covariance)", law.name, i)
+            continue
+        value[i], covariance[i], converged[i] = popt, pcov, True
+        fitted[i] = law.function(t, *popt)
+    dof = n_times - n_par
+    residual = y - fitted
+    chi_square = (w * residual**2).sum(axis=1)
+    total = ((y - y.mean(axis=1, keepdims=True)) ** 2).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_squared = 1.0 - (residual**2).sum(axis=1) / total
+    if not converged.all():
+        logger.warning("%s: %d of %d fits failed (converged = False)", law.name, (~converged).sum(), n_points)
+    return _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared, converged)
+
+
+def _identifiable(covariance: np.ndarray) -> bool:
+    """True when the covariance is finite and positive definite.
+
+    ``curve_fit`` inverts a rank-deficient Jacobian by pseudo-inverse, giving
+    zero variance to undetermined parameters; a correlation matrix with an
+    eigenvalue below 1e-10 (correlations within 1e-10 of ±1) marks that case.
+    """
+    if not np.all(np.isfinite(covariance)):
+        return False
+    scale = np.sqrt(np.diag(covariance))
+    if not np.all(scale > 0):
+        return False
+    return bool(np.linalg.eigvalsh(covariance / np.outer(scale, scale)).min() > 1e-10)
+
+
+def _checked_inputs(data, law, dim, sigma, p0, bounds):
+    """Validate everything before any fit; return times, (points, times) arrays, start and bounds."""
+    if not isinstance(data, xr.DataArray):
+        raise TypeError(f"data must be an xarray.DataArray, got {type(data).__name__}")
+    if not isinstance(law, Law):
+        raise TypeError(f"law must be a montecarlo.fit.Law, got {type(law).__name__}")
+    if dim not in data.dims:
+        raise ValueError(f"dim must be one of the data's dimensions {data.dims}, got {dim!r}")
+    if dim not in data.coords:
+        raise ValueError(f"data must have a coordinate along dim {dim!r} (the times to fit against)")
+    if not np.issubdtype(data.dtype, np.number) or np.issubdtype(data.dtype, np.complexfloating):
+        raise TypeError(f"data must hold real numbers, got dtype {data.dtype}")
+    times = data[dim].values
+    if not np.issubdtype(times.dtype, np.number) or np.issubdtype(times.dtype, np.complexfloating):
+        raise TypeError(f"data[{dim!r}] must hold real numbers, got dtype {times.dtype}")
+    t = times.astype(np.float64)
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"data[{dim!r}] must be finite, got {t[~np.isfinite(t)][0]}")
+    if law.t_positive and not np.all(t > 0):
+        raise ValueError(f"data[{dim!r}] must be > 0 for the {law.name} law, got {t.min()}")
+    if not np.all(t >= 0):
+        raise ValueError(f"data[{dim!r}] must be >= 0 for the {law.name} law, got {t.min()}")
+    n_par = len(law.parameters)
+    if np.unique(t).size < n_par + 1:
+        raise ValueError(
+            f"data must hold at least {n_par + 1} distinct values of {dim!r} to fit the {n_par} parameters "
+            f"of the {law.name} law, got {np.unique(t).size}"
+        )
+    if not law.t_positive and not np.any(t > 0):
+        raise ValueError(f"data[{dim!r}] must have positive values to set the time scale, got {t.max()}")
+    y = data.transpose(..., dim).values.astype(np.float64)
+    bad = ~np.isfinite(y)
+    if bad.any():
+        raise ValueError(f"data must be finite everywhere, got {int(bad.sum())} non-finite values")
+    y = y.reshape(-1, t.size)
+    weighted = sigma is not None
+    w = np.ones_like(y) if not weighted else 1.0 / _checked_sigma(sigma, data, dim) ** 2
+    lower = np.array([lo for lo, _ in law.bounds])
+    upper = np.array([hi for _, hi in law.bounds])
+    for name, pair in _checked_names("bounds", bounds, law).items():
+        if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
+            raise ValueError(f"bounds[{name!r}] must be a (lower, upper) pair, got {pair!r}")
+        lo = check_real(f"bounds[{name!r}][0]", pair[0], allow_inf=True)
+        hi = check_real(f"bounds[{name!r}][1]", pair[1], allow_inf=True)
+        if not lo < hi:
+            raise ValueError(f"bounds[{name!r}] must have lower < upper, got {pair!r}")
+        k = law.parameters.index(name)
+        lower[k], upper[k] = lo, hi
+    start = [None] * n_par
+    for name, guess in _checked_names("p0", p0, law).items():
+        k = law.parameters.index(name)
+        start[k] = check_real(f"p0[{name!r}]", guess)
+        if not lower[k] <= start[k] <= upper[k]:
+            raise ValueError(f"p0[{name!r}] must lie within its bounds ({lower[k]}, {upper[k]}), got {guess}")
+    return t, y, w, start, lower, upper, weighted
+
+
+def _checked_names(field: str, mapping, law: Law) -> dict:
+    if mapping is None:
+        return {}
+    if not isinstance(mapping, dict):
+        raise TypeError(f"{field} must be a dict keyed by parameter name, got {type(mapping).__name__}")
+    unknown = [name for name in mapping if name not in law.parameters]
+    if unknown:
+        raise ValueError(f"{field} must be keyed by parameters of the {law.name} law {law.parameters}, got {unknown}")
+    return mapping
+
+
+def _checked_sigma(sigma, data: xr.DataArray, dim: str) -> np.ndarray:
+    """``sigma`` broadcast to the (points, times) layout of ``data``, checked finite and > 0."""
+    if isinstance(sigma, xr.DataArray):
+        extra = [d for d in sigma.dims if d not in data.dims]
+        if extra:
+            raise ValueError(f"sigma must only have dimensions of data {data.dims}, got extra {extra}")
+        values = sigma.broadcast_like(data).transpose(*data.transpose(..., dim).dims).values
+    elif isinstance(sigma, numbers.Real) and not isinstance(sigma, bool):
+        values = np.full(data.shape, float(sigma))
+    else:
+        raise TypeError(f"sigma must be a positive number, an xarray.DataArray or None, got {type(sigma).__name__}")
+    values = values.astype(np.float64).reshape(-1, data.sizes[dim])
+    if not np.all(np.isfinite(values) & (values > 0)):
+        raise ValueError(f"sigma must be finite and > 0 everywhere, got minimum {np.nanmin(values)}")
+    return values
+
+
+def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared, converged):
+    data_units = data.attrs.get("units", "unknown")
+    dim_units = data[dim].attrs.get("units", "unknown")
+    units = [{"data": data_units, "dim": dim_units}.get(u, u) for u in law.parameter_units]
+    other = tuple(d for d in data.transpose(..., dim).dims if d != dim)
+    shape = tuple(data.sizes[d] for d in other)
+    n_par = len(law.parameters)
+    labels = {"units": "1", "long_name": "fit parameter"}
+    coords = dict(data.coords)
+    coords["parameter"] = ("parameter", list(law.parameters), labels)
+    coords["parameter_2"] = ("parameter_2", list(law.parameters), labels)
+    coords["parameter_units"] = ("parameter", units, {"units": "1", "long_name": "units of each parameter"})
+    coords["parameter_long_name"] = ("parameter", list(law.long_names), {"units": "1", "long_name": "meaning of each parameter"})
+    per_point = {"units": "1"}
+    chi_units = "1" if weighted else f"({data_units})^2"
+    variables = {
+        "value": (other + ("parameter",), value.reshape(shape + (n_par,)),
+                  {"units": "see parameter_units", "long_name": "fitted parameter value"}),
+        "stderr": (other + ("parameter",), np.sqrt(np.diagonal(covariance, axis1=1, axis2=2)).reshape(shape + (n_par,)),
+                   {"units": "see parameter_units", "long_name": "standard error of the parameter"}),
+        "covariance": (other + ("parameter", "parameter_2"), covariance.reshape(shape + (n_par, n_par)),
+                       {"units": "product of the two parameters' units", "long_name": "covariance of the parameters"}),
+        "fitted": (other + (dim,), fitted.reshape(shape + (data.sizes[dim],)),
+                   {"units": data_units, "long_name": f"fitted {law.name} law"}),
+        "chi_square": (other, chi_square.reshape(shape),
+                       {"units": chi_units, "long_name": "chi-square: weighted sum of squared residuals"}),
+        "reduced_chi_square": (other, (chi_square / dof).reshape(shape),
+                               {"units": chi_units, "long_name": "chi-square per degree of freedom"}),
+        "degrees_of_freedom": ((), dof, {**per_point, "long_name": "points minus parameters"}),
+        "r_squared": (other, r_squared.reshape(shape),
+                      {**per_point, "long_name": "coefficient of determination R^2 (unweighted)"}),
+        "converged": (other, converged.reshape(shape),
+                      {**per_point, "long_name": "fit converged with a finite covariance"}),
+    }
+    attrs = {
+        "title": f"fit of the {law.name} law along {dim}",
+        "law": law.name,
+        "formula": law.formula,
+        "dim": dim,
+        "absolute_sigma": int(weighted),
+        "function": "scipy.optimize.curve_fit (method trf)",
+        "software": "mesocompaction",
+        "version": __version__,
+    }
+    return xr.Dataset(variables, coords=coords, attrs=attrs)
