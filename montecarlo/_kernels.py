@@ -97,50 +97,115 @@ def metropolis_thresholds(energy, temperature, periodic, thresh):
 
 
 @njit(cache=True, inline="always")
-def _metropolis_step(x, s0, s1, s2, s3, thresh, periodic, n_sites):
+def _fold(x, wind, n_sites):
+    """Fold a periodic walker that left [0, n_sites) by one site; count the winding."""
+    if x == n_sites:
+        return _ZERO, wind + 1
+    return n_sites - _ONE, wind - 1
+
+
+@njit(cache=True, inline="always")
+def _metropolis_step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites):
     """One Metropolis step of a walker at site x (unsigned), branch-free on acceptance.
 
     ``accept = (u53 - t) >> 63`` is 1 iff u53 < t (both below 2**63): arithmetic, so
     the compiler cannot turn the unpredictable decision into a branch. The move is
     +1 or -1 as a uint64 (wrapping); a periodic walker leaving [0, n_sites) is
-    folded back by a rarely taken, well predicted branch.
+    folded back (and its winding counted) by a rarely taken, well predicted branch.
     """
     r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
     d = r & _ONE
     accept = ((r >> _S11) - thresh[_TWO * x + d]) >> _S63
     x += accept * (_TWO * d) - accept
     if periodic and x >= n_sites:
-        x = _ZERO if x == n_sites else n_sites - _ONE
-    return x, s0, s1, s2, s3
+        x, wind = _fold(x, wind, n_sites)
+    return x, wind, s0, s1, s2, s3
 
 
 @njit(cache=True, inline="always")
-def _record(x, b, j, count, energy, inv_scale, mean_acc, m2_acc, positions_out, i):
-    """Welford update of block b, sample j with the walker's energy; its site if kept."""
+def _descend(x, wind, s0, s1, s2, s3, energy, periodic, n_sites):
+    """Zero-temperature relaxation to rest: step to the strictly lower neighbour until
+    none is lower; at a local maximum the direction is one draw's bit 0 (1 = right)."""
+    while True:
+        v = energy[x]
+        has_left = periodic or x > _ZERO
+        has_right = periodic or x < n_sites - _ONE
+        left = x - _ONE if x > _ZERO else n_sites - _ONE
+        right = x + _ONE if x < n_sites - _ONE else _ZERO
+        down_left = has_left and energy[left] < v
+        down_right = has_right and energy[right] < v
+        if not (down_left or down_right):
+            return x, wind, s0, s1, s2, s3
+        go_right = down_right
+        if down_left and down_right:
+            r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+            go_right = (r & _ONE) == _ONE
+        if go_right:
+            if x == n_sites - _ONE:
+                wind += 1
+            x = right
+        else:
+            if x == _ZERO:
+                wind -= 1
+            x = left
+
+
+@njit(cache=True, inline="always")
+def _record(x, wind, b, j, count, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i):
+    """Welford update of block b, sample j with the walker's energy; its unwrapped
+    position ``x + wind * n_sites`` when positions are kept."""
     e = energy[x] * inv_scale
     delta = e - mean_acc[b, j]
     mean_acc[b, j] += delta / count
     m2_acc[b, j] += delta * (e - mean_acc[b, j])
     if positions_out.shape[0] > 0:
-        positions_out[j, i] = np.int64(x)
+        positions_out[j, i] = np.int64(x) + wind * np.int64(n_sites)
+
+
+@njit(cache=True)
+def _metropolis_walker(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap,
+                       quench, energy, inv_scale, mean_acc, m2_acc, positions_out):
+    """One walker through every segment (the general path: any walker, quench or not)."""
+    n_sites = np.uint64(energy.size)
+    x, wind = np.uint64(positions[i]), winding[i]
+    s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+    for k in range(taps.size):
+        if quench:
+            for _ in range(taps[k]):
+                for _ in range(steps_per_tap):
+                    x, wind, s0, s1, s2, s3 = _metropolis_step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites)
+                x, wind, s0, s1, s2, s3 = _descend(x, wind, s0, s1, s2, s3, energy, periodic, n_sites)
+        else:
+            for _ in range(taps[k] * steps_per_tap):
+                x, wind, s0, s1, s2, s3 = _metropolis_step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites)
+        j = record[k]
+        if j >= 0:
+            _record(x, wind, b, j, i - first + 1, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i)
+    positions[i], winding[i] = np.int64(x), wind
+    state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
 
 
 @njit(cache=True, parallel=True)
 def metropolis_advance(
-    positions, state, thresh, periodic, steps, record, energy, inv_scale, mean_acc, m2_acc, positions_out,
+    positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, inv_scale,
+    mean_acc, m2_acc, positions_out,
 ):
-    """Advance every walker through ``steps[k]`` Metropolis steps for each segment k.
+    """Advance every walker through ``taps[k]`` taps of ``steps_per_tap`` Metropolis
+    steps for each segment k (each tap followed by a zero-temperature descent when
+    ``quench``).
 
     After segment k, if ``record[k] >= 0`` the walker's energy (times ``inv_scale``,
     a power of two) enters the Welford accumulators ``mean_acc[b, record[k]]`` and
-    ``m2_acc[b, record[k]]`` of its block b, in walker order, and its site is
-    written to ``positions_out[record[k], i]`` when ``positions_out`` has rows.
-    Nothing is written between recorded segments. Walker 0 of the call must start
-    a block (callers chunk walkers in multiples of ``BLOCK``).
+    ``m2_acc[b, record[k]]`` of its block b, in walker order, and its unwrapped
+    position is written to ``positions_out[record[k], i]`` when ``positions_out``
+    has rows. Nothing is written between recorded segments. Walker 0 of the call
+    must start a block (callers chunk walkers in multiples of ``BLOCK``).
+    ``winding`` counts each periodic walker's net turns around the ring.
 
-    Walkers go four at a time: their steps are independent, so interleaving them
-    hides the latency of each walker's load-compare-move chain (about 2x faster
-    than one at a time). Each walker's stream and decisions are unchanged.
+    Without quench, walkers go four at a time: their steps are independent, so
+    interleaving them hides the latency of each walker's load-compare-move chain
+    (about 2x faster than one at a time). Each walker's stream and decisions are
+    unchanged.
     """
     n_walkers = positions.shape[0]
     n_sites = np.uint64(energy.size)
@@ -149,44 +214,38 @@ def metropolis_advance(
         first = b * BLOCK
         stop = min(first + BLOCK, n_walkers)
         i = first
-        while i + 4 <= stop:
+        while not quench and i + 4 <= stop:
             xa, xb, xc, xd = (np.uint64(positions[i]), np.uint64(positions[i + 1]),
                               np.uint64(positions[i + 2]), np.uint64(positions[i + 3]))
+            wa, wb, wc, wd = winding[i], winding[i + 1], winding[i + 2], winding[i + 3]
             a0, a1, a2, a3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
             b0, b1, b2, b3 = state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3]
             c0, c1, c2, c3 = state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3]
             d0, d1, d2, d3 = state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3]
-            for k in range(steps.size):
-                for _ in range(steps[k]):
-                    xa, a0, a1, a2, a3 = _metropolis_step(xa, a0, a1, a2, a3, thresh, periodic, n_sites)
-                    xb, b0, b1, b2, b3 = _metropolis_step(xb, b0, b1, b2, b3, thresh, periodic, n_sites)
-                    xc, c0, c1, c2, c3 = _metropolis_step(xc, c0, c1, c2, c3, thresh, periodic, n_sites)
-                    xd, d0, d1, d2, d3 = _metropolis_step(xd, d0, d1, d2, d3, thresh, periodic, n_sites)
+            for k in range(taps.size):
+                for _ in range(taps[k] * steps_per_tap):
+                    xa, wa, a0, a1, a2, a3 = _metropolis_step(xa, wa, a0, a1, a2, a3, thresh, periodic, n_sites)
+                    xb, wb, b0, b1, b2, b3 = _metropolis_step(xb, wb, b0, b1, b2, b3, thresh, periodic, n_sites)
+                    xc, wc, c0, c1, c2, c3 = _metropolis_step(xc, wc, c0, c1, c2, c3, thresh, periodic, n_sites)
+                    xd, wd, d0, d1, d2, d3 = _metropolis_step(xd, wd, d0, d1, d2, d3, thresh, periodic, n_sites)
                 j = record[k]
                 if j >= 0:
                     n = i - first + 1
-                    _record(xa, b, j, n, energy, inv_scale, mean_acc, m2_acc, positions_out, i)
-                    _record(xb, b, j, n + 1, energy, inv_scale, mean_acc, m2_acc, positions_out, i + 1)
-                    _record(xc, b, j, n + 2, energy, inv_scale, mean_acc, m2_acc, positions_out, i + 2)
-                    _record(xd, b, j, n + 3, energy, inv_scale, mean_acc, m2_acc, positions_out, i + 3)
+                    _record(xa, wa, b, j, n, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i)
+                    _record(xb, wb, b, j, n + 1, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 1)
+                    _record(xc, wc, b, j, n + 2, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 2)
+                    _record(xd, wd, b, j, n + 3, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 3)
             positions[i], positions[i + 1] = np.int64(xa), np.int64(xb)
             positions[i + 2], positions[i + 3] = np.int64(xc), np.int64(xd)
+            winding[i], winding[i + 1], winding[i + 2], winding[i + 3] = wa, wb, wc, wd
             state[i, 0], state[i, 1], state[i, 2], state[i, 3] = a0, a1, a2, a3
             state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3] = b0, b1, b2, b3
             state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3] = c0, c1, c2, c3
             state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
             i += 4
-        while i < stop:  # the last block's remainder, one walker at a time
-            x = np.uint64(positions[i])
-            s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-            for k in range(steps.size):
-                for _ in range(steps[k]):
-                    x, s0, s1, s2, s3 = _metropolis_step(x, s0, s1, s2, s3, thresh, periodic, n_sites)
-                j = record[k]
-                if j >= 0:
-                    _record(x, b, j, i - first + 1, energy, inv_scale, mean_acc, m2_acc, positions_out, i)
-            positions[i] = np.int64(x)
-            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
+        while i < stop:  # quench, or the last block's remainder: one walker at a time
+            _metropolis_walker(i, b, first, positions, winding, state, thresh, periodic, taps, record,
+                               steps_per_tap, quench, energy, inv_scale, mean_acc, m2_acc, positions_out)
             i += 1
 
 
@@ -211,22 +270,48 @@ def rejection_free_tables(energy, temperature, periodic, log_stay, right_thresh)
         right_thresh[x] = np.uint64(np.ceil(p[1] / total * 2.0**53)) if total > 0.0 else 0
 
 
+@njit(cache=True, inline="always")
+def _rejection_free_run(x, wind, w, s0, s1, s2, s3, steps, log_stay, right_thresh, periodic, n_sites):
+    """Run one walker through ``steps`` steps of the chain by holding times (see below)."""
+    left = np.float64(steps)  # steps still to run
+    while True:
+        if w < 0.0:
+            ls = log_stay[x]
+            if ls == 0.0:  # a = 0: this walker never moves at this temperature
+                w = np.inf
+            else:
+                r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+                u = 1.0 - (r >> _S11) * _TWO_M53
+                w = 1.0 + np.floor(np.log(u) / ls)
+        if w > left:
+            return x, wind, w - left, s0, s1, s2, s3
+        left -= w
+        r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+        if (r >> _S11) < right_thresh[x]:
+            x += _ONE
+        else:
+            x -= _ONE
+        if periodic and x >= n_sites:
+            x, wind = _fold(x, wind, n_sites)
+        w = -1.0
+
+
 @njit(cache=True, parallel=True)
 def rejection_free_advance(
-    positions, state, wait, log_stay, right_thresh, periodic, steps, record, energy, inv_scale,
-    mean_acc, m2_acc, positions_out,
+    positions, winding, state, wait, log_stay, right_thresh, periodic, taps, record, steps_per_tap, quench,
+    energy, inv_scale, mean_acc, m2_acc, positions_out,
 ):
-    """Advance every walker through ``steps[k]`` steps per segment without simulating
+    """Advance every walker through ``taps[k]`` taps per segment without simulating
     rejected proposals.
 
     ``wait[i]`` is the number of steps until walker i next moves (1 = at the next
     step), drawn as ``1 + floor(log(U) / log_stay[x])`` with ``U = 1 - u`` in (0, 1]:
     geometric with success probability a(x), exactly the law of the Metropolis
     chain's holding time. A pending wait is carried across segments, so splitting a
-    stage never changes the result; a negative wait means "draw a new one" (the
-    caller sets it at a stage boundary, where the memoryless law makes a redraw
+    stage never changes the result; a negative wait means "draw a new one" (set at a
+    stage boundary and after a quench, where the memoryless law makes a redraw
     exact). The move then goes right iff ``u' < p_right / (p_left + p_right)``.
-    Recording is as in ``metropolis_advance``.
+    Recording and quench are as in ``metropolis_advance``.
     """
     n_walkers = positions.shape[0]
     n_sites = np.uint64(energy.size)
@@ -234,36 +319,22 @@ def rejection_free_advance(
     for b in prange(n_blocks):
         first = b * BLOCK
         for i in range(first, min(first + BLOCK, n_walkers)):
-            x = np.uint64(positions[i])
+            x, wind, w = np.uint64(positions[i]), winding[i], wait[i]
             s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-            w = wait[i]
-            for k in range(steps.size):
-                left = np.float64(steps[k])  # steps still to run in this segment
-                while True:
-                    if w < 0.0:
-                        ls = log_stay[x]
-                        if ls == 0.0:  # a = 0: this walker never moves at this temperature
-                            w = np.inf
-                        else:
-                            r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
-                            u = 1.0 - (r >> _S11) * _TWO_M53
-                            w = 1.0 + np.floor(np.log(u) / ls)
-                    if w > left:
-                        w -= left
-                        break
-                    left -= w
-                    r, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
-                    right = (r >> _S11) < right_thresh[x]
-                    if right:
-                        x += _ONE
-                    else:
-                        x -= _ONE
-                    if periodic and x >= n_sites:
-                        x = _ZERO if x == n_sites else n_sites - _ONE
-                    w = -1.0
+            for k in range(taps.size):
+                if quench:
+                    for _ in range(taps[k]):
+                        x, wind, w, s0, s1, s2, s3 = _rejection_free_run(
+                            x, wind, w, s0, s1, s2, s3, steps_per_tap, log_stay, right_thresh, periodic, n_sites)
+                        x, wind, s0, s1, s2, s3 = _descend(x, wind, s0, s1, s2, s3, energy, periodic, n_sites)
+                        w = -1.0
+                else:
+                    x, wind, w, s0, s1, s2, s3 = _rejection_free_run(
+                        x, wind, w, s0, s1, s2, s3, taps[k] * steps_per_tap, log_stay, right_thresh, periodic,
+                        n_sites)
                 j = record[k]
                 if j >= 0:
-                    _record(x, b, j, i - first + 1, energy, inv_scale, mean_acc, m2_acc, positions_out, i)
-            positions[i] = np.int64(x)
-            wait[i] = w
+                    _record(x, wind, b, j, i - first + 1, energy, n_sites, inv_scale, mean_acc, m2_acc,
+                            positions_out, i)
+            positions[i], winding[i], wait[i] = np.int64(x), wind, w
             state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3

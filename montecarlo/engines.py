@@ -26,9 +26,9 @@ _CHUNK_WALKER_STEPS = 2 * 10**7
 
 
 def _segments(scene: Scene):
-    """Per stage: (temperature, steps[], record[]) and the step count of each sample.
+    """Per stage: (stage, taps[], record[]) and the step count of each sample.
 
-    A segment is a run of steps at one temperature ending either at a sample
+    A segment is a run of taps within one stage ending either at a sample
     (record = its index) or at the stage's end (record = -1).
     """
     sample_taps = scene.sample_taps
@@ -37,31 +37,31 @@ def _segments(scene: Scene):
     tap, step = 0, 0
     for number, stage in enumerate(scene.protocol.stages()):
         # The initial state is recorded by an empty first segment of the first stage.
-        steps, record = ([0], [index[0]]) if number == 0 and 0 in index else ([], [])
+        taps, record = ([0], [index[0]]) if number == 0 and 0 in index else ([], [])
         end = tap + stage.taps
         cuts = [t for t in sample_taps if tap < t <= end]
         for t in cuts + ([] if end in index else [end]):
-            steps.append((t - tap) * stage.steps_per_tap)
+            taps.append(t - tap)
             record.append(index.get(t, -1))
-            step += steps[-1]
+            step += taps[-1] * stage.steps_per_tap
             tap = t
             if record[-1] >= 0:
                 sample_steps[record[-1]] = step
-        plan.append((stage.temperature, steps, record))
+        plan.append((stage, taps, record))
     return plan, sample_steps
 
 
-def _chunked(steps, record, max_steps):
-    """Split long segments into pieces of at most ``max_steps`` (recording only at the end)."""
-    out_steps, out_record = [], []
-    for n, r in zip(steps, record):
-        while n > max_steps:
-            out_steps.append(max_steps)
+def _chunked(taps, record, max_taps):
+    """Split long segments into pieces of at most ``max_taps`` (recording only at the end)."""
+    out_taps, out_record = [], []
+    for n, r in zip(taps, record):
+        while n > max_taps:
+            out_taps.append(max_taps)
             out_record.append(-1)
-            n -= max_steps
-        out_steps.append(n)
+            n -= max_taps
+        out_taps.append(n)
         out_record.append(r)
-    return out_steps, out_record
+    return out_taps, out_record
 
 
 def _initial_state(scene: Scene):
@@ -92,9 +92,9 @@ class _MetropolisStepper:
     def stage(self, ls, temperature, periodic):
         _kernels.metropolis_thresholds(ls.energy, temperature, periodic, self.thresh)
 
-    def advance(self, positions, state, periodic, steps, record, ls, inv_scale, mean_acc, m2_acc, positions_out):
-        _kernels.metropolis_advance(positions, state, self.thresh, periodic, steps, record, ls.energy,
-                                    inv_scale, mean_acc, m2_acc, positions_out)
+    def advance(self, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
+        _kernels.metropolis_advance(*walkers, self.thresh, periodic, taps, record, stage.steps_per_tap,
+                                    stage.quench, ls.energy, inv_scale, *acc)
 
 
 class _RejectionFreeStepper:
@@ -109,9 +109,40 @@ class _RejectionFreeStepper:
         _kernels.rejection_free_tables(ls.energy, temperature, periodic, self.log_stay, self.right_thresh)
         self.wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
 
-    def advance(self, positions, state, periodic, steps, record, ls, inv_scale, mean_acc, m2_acc, positions_out):
-        _kernels.rejection_free_advance(positions, state, self.wait, self.log_stay, self.right_thresh, periodic,
-                                        steps, record, ls.energy, inv_scale, mean_acc, m2_acc, positions_out)
+    def advance(self, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
+        positions, winding, state = walkers
+        _kernels.rejection_free_advance(positions, winding, state, self.wait, self.log_stay, self.right_thresh,
+                                        periodic, taps, record, stage.steps_per_tap, stage.quench, ls.energy,
+                                        inv_scale, *acc)
+
+
+#: Observables computed from the walkers' recorded (unwrapped) positions.
+_POSITION_OBSERVABLES = ("positions", "msd", "mad", "two_time", "occupation")
+
+
+def _position_observables(scene, start, unwrapped) -> dict:
+    """Observables built from the unwrapped positions at the samples (rows)."""
+    n = scene.landscape.n_sites
+    data = {}
+    if "positions" in scene.observables:
+        data["positions"] = (("tap", "walker"), unwrapped % n)
+    displacement = (unwrapped - start).astype(np.float64)
+    if "msd" in scene.observables:
+        data["msd"] = (("tap",), np.mean(displacement**2, axis=1))
+    if "mad" in scene.observables:
+        data["mad"] = (("tap",), np.mean(np.abs(displacement), axis=1))
+    if "two_time" in scene.observables:
+        s = unwrapped.shape[0]
+        msd2, overlap = np.empty((s, s)), np.empty((s, s))
+        for j in range(s):
+            d = (unwrapped - unwrapped[j]).astype(np.float64)
+            msd2[j] = np.mean(d**2, axis=1)
+            overlap[j] = np.mean(unwrapped % n == unwrapped[j] % n, axis=1)
+        data["two_time_msd"] = (("tap_w", "tap"), msd2)
+        data["two_time_overlap"] = (("tap_w", "tap"), overlap)
+    if "occupation" in scene.observables:
+        data["occupation"] = (("tap", "site"), np.stack([np.bincount(row % n, minlength=n) for row in unwrapped]))
+    return data
 
 
 def _run_sampler(stepper_class, name):
@@ -122,22 +153,24 @@ def _run_sampler(stepper_class, name):
         n_blocks = -(-scene.walkers // _kernels.BLOCK)
         mean_acc = np.zeros((n_blocks, n_samples))
         m2_acc = np.zeros((n_blocks, n_samples))
-        want_positions = "positions" in scene.observables
-        positions_out = np.empty((n_samples if want_positions else 0, scene.walkers), dtype=np.int64)
+        keep_positions = any(o in scene.observables for o in _POSITION_OBSERVABLES)
+        positions_out = np.empty((n_samples if keep_positions else 0, scene.walkers), dtype=np.int64)
         scale = _energy_scale(ls.energy)
         positions, state = _initial_state(scene)
+        start = positions.copy()
+        winding = np.zeros(scene.walkers, dtype=np.int64)
         stepper = stepper_class(ls, scene.walkers)
         plan, sample_steps = _segments(scene)
-        max_steps = max(1, _CHUNK_WALKER_STEPS // scene.walkers)
-        total = scene.walkers * sum(sum(steps) for _, steps, _ in plan)
+        total = scene.walkers * sum(sum(taps) * stage.steps_per_tap for stage, taps, _ in plan)
         with progress_bar(total, name, progress) as bar:
-            for temperature, steps, record in plan:
-                stepper.stage(ls, temperature, periodic)
-                steps, record = _chunked(steps, record, max_steps)
-                for n, r in zip(steps, record):
-                    stepper.advance(positions, state, periodic, np.array([n], dtype=np.int64),
-                                    np.array([r], dtype=np.int64), ls, 1.0 / scale, mean_acc, m2_acc, positions_out)
-                    bar.update(n * scene.walkers)
+            for stage, taps, record in plan:
+                stepper.stage(ls, stage.temperature, periodic)
+                max_taps = max(1, _CHUNK_WALKER_STEPS // (scene.walkers * stage.steps_per_tap))
+                for n, r in zip(*_chunked(taps, record, max_taps)):
+                    stepper.advance((positions, winding, state), periodic, np.array([n], dtype=np.int64),
+                                    np.array([r], dtype=np.int64), stage, ls, 1.0 / scale,
+                                    (mean_acc, m2_acc, positions_out))
+                    bar.update(n * stage.steps_per_tap * scene.walkers)
         counts = np.full(n_blocks, _kernels.BLOCK)
         counts[-1] = scene.walkers - _kernels.BLOCK * (n_blocks - 1)
         mean, var = merge_blocks(mean_acc, m2_acc, counts)
@@ -149,8 +182,8 @@ def _run_sampler(stepper_class, name):
         if "density" in scene.observables:
             data["density"] = (("tap",), ls.density(mean))
             data["density_var"] = (("tap",), var / (ls.v_mean - ls.v_min) ** 2)
-        if want_positions:
-            data["positions"] = (("tap", "walker"), positions_out)
+        if keep_positions:
+            data.update(_position_observables(scene, start, positions_out))
         return data, sample_steps, {}
 
     return run_engine

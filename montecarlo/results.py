@@ -21,6 +21,16 @@ VARIABLE_ATTRS = {
     "density": {"units": "1", "long_name": "packing density nu = 1 - (E - v_min) / (v_mean - v_min)"},
     "density_var": {"units": "1", "long_name": "variance of the per-walker density over the walkers"},
     "positions": {"units": "site", "long_name": "walker position (site index)"},
+    "msd": {"units": "site^2", "long_name": "mean squared displacement from the start"},
+    "mad": {"units": "site", "long_name": "mean absolute displacement from the start"},
+    "two_time_msd": {"units": "site^2", "long_name": "mean squared displacement between taps tap_w and tap"},
+    "two_time_overlap": {"units": "1", "long_name": "fraction of walkers on the same site at taps tap_w and tap"},
+    "occupation": {"units": "1", "long_name": "number of walkers on each site"},
+    "tap_w": {"units": "1", "long_name": "earlier (waiting) tap of a two-time observable"},
+    "site": {"units": "1", "long_name": "site index"},
+    "stage": {"units": "1", "long_name": "protocol stage of the sample"},
+    "cycle": {"units": "1", "long_name": "annealing cycle of the sample"},
+    "branch": {"units": "1", "long_name": "annealing branch of the sample (up or down)"},
 }
 
 
@@ -51,13 +61,24 @@ def build_dataset(scene, *, engine: str, sample_steps, data: dict, extra_attrs: 
         "step": ("tap", np.asarray(sample_steps, dtype=np.int64), VARIABLE_ATTRS["step"]),
     }
     stages = scene.protocol.stages()
-    if len({s.temperature for s in stages}) == 1:
+    if len(stages) == 1:
         coords["temperature"] = ((), stages[0].temperature, VARIABLE_ATTRS["temperature"])
+    else:  # the stage each sample belongs to: the one whose taps end at or after it
+        ends = np.cumsum([s.taps for s in stages])
+        owner = np.minimum(np.searchsorted(ends, taps, side="left"), len(stages) - 1)
+        coords["temperature"] = ("tap", np.array([stages[i].temperature for i in owner]), VARIABLE_ATTRS["temperature"])
+        for label in dict(stages[0].labels):
+            values = np.array([dict(stages[i].labels)[label] for i in owner])
+            coords[label] = ("tap", values, VARIABLE_ATTRS[label])
     variables = {}
     for name, (dims, values) in data.items():
         variables[name] = (dims, values, VARIABLE_ATTRS[name])
         if "walker" in dims and "walker" not in coords:
             coords["walker"] = ("walker", np.arange(scene.walkers, dtype=np.int64), VARIABLE_ATTRS["walker"])
+        if "site" in dims and "site" not in coords:
+            coords["site"] = ("site", np.arange(scene.landscape.n_sites, dtype=np.int64), VARIABLE_ATTRS["site"])
+        if "tap_w" in dims and "tap_w" not in coords:
+            coords["tap_w"] = ("tap_w", taps, VARIABLE_ATTRS["tap_w"])
     attrs = {
         "title": "Monte Carlo compaction run",
         "software": "mesocompaction",

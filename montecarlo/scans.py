@@ -14,13 +14,17 @@ from .engines import run
 
 __all__ = ["scan", "SCAN_FIELDS"]
 
-#: Fields a scan can vary, with the attrs of the grid coordinate they become.
+#: Fields a scan can vary (scene fields, and scalar fields of the scene's protocol),
+#: with the attrs of the grid coordinate they become.
 SCAN_FIELDS = {
-    "temperature": {"units": "epsilon", "long_name": "temperature (tap amplitude)"},
-    "steps_per_tap": {"units": "1", "long_name": "Monte Carlo steps per tap"},
     "walkers": {"units": "1", "long_name": "number of walkers"},
+    "temperature": {"units": "epsilon", "long_name": "temperature (tap amplitude)"},
+    "temperature_before": {"units": "epsilon", "long_name": "temperature before the jump"},
+    "temperature_after": {"units": "epsilon", "long_name": "temperature after the jump"},
+    "steps_per_tap": {"units": "1", "long_name": "Monte Carlo steps per tap"},
+    "quench": {"units": "1", "long_name": "zero-temperature relaxation after each tap"},
 }
-_PROTOCOL_FIELDS = ("temperature", "steps_per_tap")
+_SCENE_FIELDS = ("walkers",)
 
 
 def _point_seed(seed: np.random.SeedSequence, point: dict) -> np.random.SeedSequence:
@@ -32,11 +36,9 @@ def _point_seed(seed: np.random.SeedSequence, point: dict) -> np.random.SeedSequ
 
 
 def _point_scene(scene, point: dict):
-    protocol_changes = {k: v for k, v in point.items() if k in _PROTOCOL_FIELDS}
-    protocol = scene.protocol
-    if protocol_changes:
-        protocol = type(protocol)(**{**protocol.__dict__, **protocol_changes})
-    scene_changes = {k: v for k, v in point.items() if k not in _PROTOCOL_FIELDS}
+    protocol_changes = {k: v for k, v in point.items() if k not in _SCENE_FIELDS}
+    protocol = scene.protocol.replace(**protocol_changes) if protocol_changes else scene.protocol
+    scene_changes = {k: v for k, v in point.items() if k in _SCENE_FIELDS}
     return scene.replace(protocol=protocol, seed=_point_seed(scene.seed, point), **scene_changes)
 
 
@@ -53,8 +55,9 @@ def scan(scene, *, engine: str = "metropolis", progress: bool | None = None, **g
         Progress bar over the points (None: when there are several); long
         runs show their own.
     **grid : sequence
-        Field name -> values, for fields in ``SCAN_FIELDS`` (temperature,
-        steps_per_tap, walkers). Dimensions appear in the order given.
+        Field name -> values, for fields in ``SCAN_FIELDS`` that the scene's
+        protocol has (e.g. temperature, steps_per_tap, quench) and walkers.
+        Dimensions appear in the order given.
 
     Each point's seed derives from the scene's seed and the point's values.
 
@@ -68,9 +71,10 @@ def scan(scene, *, engine: str = "metropolis", progress: bool | None = None, **g
     """
     if not grid:
         raise ValueError(f"scan needs at least one field to vary, among {', '.join(SCAN_FIELDS)}")
+    valid = [f for f in SCAN_FIELDS if f in _SCENE_FIELDS or f in scene.protocol.to_dict()]
     for name, values in grid.items():
-        if name not in SCAN_FIELDS:
-            raise ValueError(f"scan field must be one of {', '.join(map(repr, SCAN_FIELDS))}, got {name!r}")
+        if name not in valid:
+            raise ValueError(f"scan field must be one of {', '.join(map(repr, valid))} for this scene, got {name!r}")
         if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) == 0:
             raise ValueError(f"scan field {name} needs a non-empty sequence of values, got {values!r}")
         if len(set(values)) != len(values):

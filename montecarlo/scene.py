@@ -22,6 +22,10 @@ OBSERVABLES = {
     "energy": ("energy", "energy_var"),
     "density": ("density", "density_var"),
     "positions": ("positions",),
+    "msd": ("msd",),
+    "mad": ("mad",),
+    "two_time": ("two_time_msd", "two_time_overlap"),
+    "occupation": ("occupation",),
 }
 #: Number of log-spaced sample taps when ``samples`` is not given.
 DEFAULT_SAMPLES = 50
@@ -47,8 +51,10 @@ def log_spaced_taps(n: int, last: int) -> tuple[int, ...]:
     return tuple(taps)
 
 
-def _sample_taps(samples, last: int) -> tuple[int, ...]:
+def _sample_taps(samples, last: int, protocol_default=None) -> tuple[int, ...]:
     if samples is None:
+        if protocol_default is not None:
+            return tuple(protocol_default)
         return log_spaced_taps(min(DEFAULT_SAMPLES, last + 1), last)
     if isinstance(samples, (int, np.integer)) and not isinstance(samples, bool):
         if not 2 <= samples <= last + 1:
@@ -78,18 +84,24 @@ class Scene:
         The energy landscape the walkers explore.
     walkers : int
         Number of independent walkers, >= 1.
-    protocol : Tapping
+    protocol : Tapping, Annealing, Jump or Schedule
         The schedule of temperatures [epsilon] and taps.
     start : "uniform", int or array of int
         "uniform": every walker's site drawn uniformly and independently (the
         loosest packing, E = v_mean on average); an int: every walker starts on
         that site; an array of ``walkers`` sites: one per walker.
     observables : sequence of str
-        Any of "energy", "density", "positions". Only these are accumulated.
+        Any of ``OBSERVABLES``: "energy" and "density" (mean and variance over
+        walkers), "positions" (per walker), "msd" and "mad" (mean squared and
+        mean absolute displacement from the start, unwrapped on a ring),
+        "two_time" (between every pair of samples: mean squared displacement
+        and the overlap, the fraction of walkers on the same site at both),
+        "occupation" (walkers per site). Only these are computed.
     samples : int, sequence of int or None
         An int n: n distinct log-spaced taps including 0 and the last; a
-        sequence: those taps (0 = the initial state); None: 50 log-spaced taps
-        (or every tap if there are fewer).
+        sequence: those taps (0 = the initial state); None: the protocol's
+        default (the end of each stage for Annealing and Schedule, log-spaced
+        around the jump for Jump) or 50 log-spaced taps.
     seed : int, numpy.random.SeedSequence or None
         None draws fresh entropy now, recorded in the scene, so a scene always
         reruns identically.
@@ -122,7 +134,8 @@ class Scene:
         object.__setattr__(self, "observables", self._check_observables(self.observables))
         if self.landscape.is_flat and "density" in self.observables:
             raise ValueError("observables: 'density' is undefined on a flat landscape (v_mean == v_min)")
-        object.__setattr__(self, "_sample_taps", _sample_taps(self.samples, self.protocol.total_taps))
+        object.__setattr__(self, "_sample_taps", _sample_taps(self.samples, self.protocol.total_taps,
+                                                               self.protocol.default_samples()))
         object.__setattr__(self, "seed", as_seed_sequence(self.seed))
         check_memory("this scene", self.memory_estimate())
 
@@ -170,9 +183,13 @@ class Scene:
         """Bytes the run allocates: walker state, acceptance table, recorded samples."""
         w, s, n = self.walkers, len(self._sample_taps), self.landscape.n_sites
         blocks = -(-w // BLOCK)
-        total = w * (8 + 32) + 16 * n + 2 * 8 * blocks * s
-        if "positions" in self.observables:
-            total += 8 * w * s
+        total = w * (8 + 8 + 8 + 32) + 16 * n + 2 * 8 * blocks * s
+        if any(o in self.observables for o in ("positions", "msd", "mad", "two_time", "occupation")):
+            total += 3 * 8 * w * s  # recorded positions and their wrapped/displacement copies
+        if "two_time" in self.observables:
+            total += 2 * 8 * s * s + 8 * w * s
+        if "occupation" in self.observables:
+            total += 8 * s * n
         return total
 
     def replace(self, **changes) -> "Scene":

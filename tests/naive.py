@@ -54,32 +54,59 @@ def acceptance(energy, x: int, y: int, temperature: float) -> float:
     return 1.0 if dv <= 0 else math.exp(-dv / temperature)
 
 
-def metropolis_trajectories(energy, boundary, temperature, steps_per_tap, taps, key, walkers, start):
-    """Positions of each walker after every tap (row 0 = start), one step at a time.
+def start_site(s, start, w, n):
+    """A walker's start: a uniform start uses the walker's first draw."""
+    if isinstance(start, str):
+        return min(int((xoshiro_next(s) >> 11) * 2.0**-53 * n), n - 1)
+    return int(start[w]) if np.ndim(start) else int(start)
+
+
+def descend(energy, boundary, u, s):
+    """Zero-temperature relaxation of the unwrapped position u: to the strictly lower
+    neighbour until none is lower; a tie at a local maximum is bit 0 of one draw."""
+    n = len(energy)
+    while True:
+        x = u % n
+        lower = []
+        for d in (-1, +1):
+            y = x + d
+            if boundary == "periodic" or 0 <= y < n:
+                if energy[y % n] < energy[x]:
+                    lower.append(d)
+        if not lower:
+            return u
+        if len(lower) == 2:
+            u += 1 if xoshiro_next(s) & 1 else -1
+        else:
+            u += lower[0]
+
+
+def metropolis_trajectories(energy, boundary, temperature, steps_per_tap, taps, key, walkers, start,
+                            quench=False):
+    """Unwrapped positions of each walker after every tap (row 0 = start), one step at
+    a time (take them modulo n_sites for the site).
 
     Each step draws r; bit 0 picks right (1) or left (0); u = (r >> 11) / 2**53
-    accepts when u < acceptance. A uniform start uses the walker's first draw.
+    accepts when u < acceptance. With quench, every tap ends with ``descend``.
     """
     n = len(energy)
     out = np.empty((taps + 1, walkers), dtype=np.int64)
     for w in range(walkers):
         s = walker_state(key, w)
-        if isinstance(start, str):
-            x = min(int((xoshiro_next(s) >> 11) * 2.0**-53 * n), n - 1)
-        else:
-            x = int(start[w]) if np.ndim(start) else int(start)
-        out[0, w] = x
+        u = start_site(s, start, w, n)  # unwrapped position; the site is u % n
+        out[0, w] = u
         for tap in range(1, taps + 1):
             for _ in range(steps_per_tap):
                 r = xoshiro_next(s)
-                y = x + 1 if r & 1 else x - 1
-                if boundary == "periodic":
-                    y %= n
-                elif y < 0 or y >= n:
+                d = 1 if r & 1 else -1
+                x, y = u % n, u % n + d
+                if boundary == "reflecting" and not 0 <= y < n:
                     continue
-                if (r >> 11) * 2.0**-53 < acceptance(energy, x, y, temperature):
-                    x = y
-            out[tap, w] = x
+                if (r >> 11) * 2.0**-53 < acceptance(energy, x, y % n, temperature):
+                    u += d
+            if quench:
+                u = descend(energy, boundary, u, s)
+            out[tap, w] = u
     return out
 
 
@@ -115,13 +142,15 @@ def boltzmann(energy, temperature) -> np.ndarray:
     return w / w.sum()
 
 
-def rejection_free_trajectories(energy, boundary, temperature, steps_per_tap, taps, key, walkers, start):
-    """Positions after every tap of the same chain, sampled without rejections.
+def rejection_free_trajectories(energy, boundary, temperature, steps_per_tap, taps, key, walkers, start,
+                                quench=False):
+    """Unwrapped positions after every tap of the same chain, sampled without rejections.
 
     At each visit of site x: a = (p_left + p_right)/2 is the chance to move in a
     step; the number of steps until the move is 1 + floor(log(U)/log(1 - a)) with
     U = 1 - u, and a move goes right if u' < p_right/(p_left + p_right). A wait
-    that overruns a tap carries over (the whole run is one temperature stage).
+    that overruns a tap carries over (the whole run is one temperature stage),
+    except after a quench's ``descend``, which draws a new one.
     """
     n = len(energy)
 
@@ -134,15 +163,13 @@ def rejection_free_trajectories(energy, boundary, temperature, steps_per_tap, ta
     out = np.empty((taps + 1, walkers), dtype=np.int64)
     for w in range(walkers):
         s = walker_state(key, w)
-        if isinstance(start, str):
-            x = min(int((xoshiro_next(s) >> 11) * 2.0**-53 * n), n - 1)
-        else:
-            x = int(start[w]) if np.ndim(start) else int(start)
-        out[0, w] = x
+        u = start_site(s, start, w, n)
+        out[0, w] = u
         wait = None
         for tap in range(1, taps + 1):
             left = steps_per_tap
             while True:
+                x = u % n
                 left_site, right_site = neighbour(x, -1), neighbour(x, +1)
                 p_left = 0.0 if left_site is None else acceptance(energy, x, left_site, temperature)
                 p_right = 0.0 if right_site is None else acceptance(energy, x, right_site, temperature)
@@ -151,14 +178,17 @@ def rejection_free_trajectories(energy, boundary, temperature, steps_per_tap, ta
                     if a == 0.0:
                         wait = math.inf
                     else:
-                        u = 1.0 - (xoshiro_next(s) >> 11) * 2.0**-53  # drawn even when a = 1
-                        wait = 1 if a == 1.0 else 1 + math.floor(math.log(u) / math.log1p(-a))
+                        uniform = 1.0 - (xoshiro_next(s) >> 11) * 2.0**-53  # drawn even when a = 1
+                        wait = 1 if a == 1.0 else 1 + math.floor(math.log(uniform) / math.log1p(-a))
                 if wait > left:
                     wait -= left
                     break
                 left -= wait
                 go_right = (xoshiro_next(s) >> 11) * 2.0**-53 < p_right / (p_left + p_right)
-                x = right_site if go_right else left_site
+                u += 1 if go_right else -1
                 wait = None
-            out[tap, w] = x
+            if quench:
+                u = descend(energy, boundary, u, s)
+                wait = None
+            out[tap, w] = u
     return out

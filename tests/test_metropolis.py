@@ -34,21 +34,25 @@ TWINS = {"metropolis": naive.metropolis_trajectories, "rejection_free": naive.re
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
-@pytest.mark.parametrize("start", ["uniform", 3, "array"])
-def test_kernel_matches_plain_twin(engine, boundary, start):
+@pytest.mark.parametrize("start, quench", [("uniform", False), (3, False), ("array", False), ("uniform", True)])
+def test_kernel_matches_plain_twin(engine, boundary, start, quench):
     ls = landscape.sinai(40, step=1.0, boundary=boundary, seed=7)
     walkers = 300  # more than one accumulation block
     if start == "array":
         start = np.random.default_rng(0).integers(0, 40, walkers)
-    scene = _scene(ls, walkers=walkers, taps=60, temperature=0.8, steps_per_tap=3, start=start,
-                   samples=range(61), observables=("energy", "positions"))
+    scene = Scene(landscape=ls, walkers=walkers, start=start, samples=range(61), seed=1234,
+                  protocol=Tapping(temperature=0.8, taps=60, steps_per_tap=3, quench=quench),
+                  observables=("energy", "positions", "msd", "mad"))
     ds = montecarlo.run(scene, engine=engine)
-    twin = TWINS[engine](ls.energy, boundary, 0.8, 3, 60, child_key(scene.seed), walkers, start)
-    np.testing.assert_array_equal(ds.positions.values, twin)
-    # The accumulated mean and variance are those of the recorded positions.
-    e = ls.energy[twin]
+    twin = TWINS[engine](ls.energy, boundary, 0.8, 3, 60, child_key(scene.seed), walkers, start, quench)
+    np.testing.assert_array_equal(ds.positions.values, twin % 40)
+    # The accumulated statistics are those of the recorded (unwrapped) positions.
+    e = ls.energy[twin % 40]
     np.testing.assert_allclose(ds.energy.values, e.mean(axis=1), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ds.energy_var.values, e.var(axis=1), rtol=1e-10, atol=1e-12)
+    displacement = twin - twin[0]
+    np.testing.assert_allclose(ds.msd.values, (displacement**2).mean(axis=1), rtol=1e-12)
+    np.testing.assert_allclose(ds.mad.values, np.abs(displacement).mean(axis=1), rtol=1e-12)
 
 
 EXACT_CASES = [

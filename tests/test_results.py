@@ -44,7 +44,8 @@ def test_provenance_attrs_are_netcdf_safe_and_describe_the_scene():
     assert ds.attrs["seed_entropy"] == "8"
     recorded = json.loads(ds.attrs["scene"])
     assert recorded["landscape"]["generator"] == "sinai" and recorded["landscape"]["n_sites"] == 200
-    assert recorded["protocol"] == {"kind": "tapping", "temperature": 0.7, "taps": 500, "steps_per_tap": 2}
+    assert recorded["protocol"] == {"kind": "tapping", "temperature": 0.7, "taps": 500, "steps_per_tap": 2,
+                                    "quench": False}
     assert recorded["samples"] == list(ds.tap.values)
     assert "energy" not in json.dumps(recorded["landscape"])  # described, never embedded
 
