@@ -242,7 +242,9 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
         (other dims) and ``degrees_of_freedom``; the units of each parameter
         are in the ``parameter_units`` coordinate.
     """
-    t, y, w, start, lower, upper, weighted = _checked_inputs(data, law, dim, sigma, p0, bounds)
+    t, y, sigma_rows, start, lower, upper = _checked_inputs(data, law, dim, sigma, p0, bounds)
+    weighted = sigma_rows is not None
+    w = 1.0 / sigma_rows**2 if weighted else np.ones_like(y)
     n_points, n_times = y.shape
     n_par = len(law.parameters)
     value = np.full((n_points, n_par), np.nan)
@@ -250,13 +252,14 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
     fitted = np.full((n_points, n_times), np.nan)
     converged = np.zeros(n_points, dtype=bool)
     for i in range(n_points):
-        guess = np.array([law.start(t, y[i], w[i])[k] if start[k] is None else start[k] for k in range(n_par)])
+        from_data = law.start(t, y[i], w[i]) if None in start else start
+        guess = np.array([from_data[k] if given is None else given for k, given in enumerate(start)])
         guess = np.clip(guess, lower, upper)  # a data-derived start outside user bounds moves onto them
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("error", OptimizeWarning)
                 popt, pcov = curve_fit(
-                    law.function, t, y[i], p0=guess, sigma=None if not weighted else 1.0 / np.sqrt(w[i]),
+                    law.function, t, y[i], p0=guess, sigma=sigma_rows[i] if weighted else None,
                     absolute_sigma=weighted, bounds=(lower, upper), method="trf", x_scale="jac",
                 )
         except (RuntimeError, ValueError, OptimizeWarning, np.linalg.LinAlgError) as exc:
@@ -294,7 +297,7 @@ def _identifiable(covariance: np.ndarray) -> bool:
 
 
 def _checked_inputs(data, law, dim, sigma, p0, bounds):
-    """Validate everything before any fit; return times, (points, times) arrays, start and bounds."""
+    """Validate everything before any fit: times, data and sigma as (points, times), start, bounds."""
     if not isinstance(data, xr.DataArray):
         raise TypeError(f"data must be an xarray.DataArray, got {type(data).__name__}")
     if not isinstance(law, Law):
@@ -328,8 +331,7 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds):
     if bad.any():
         raise ValueError(f"data must be finite everywhere, got {int(bad.sum())} non-finite values")
     y = y.reshape(-1, t.size)
-    weighted = sigma is not None
-    w = np.ones_like(y) if not weighted else 1.0 / _checked_sigma(sigma, data, dim) ** 2
+    sigma_rows = None if sigma is None else _checked_sigma(sigma, data, dim)
     lower = np.array([lo for lo, _ in law.bounds])
     upper = np.array([hi for _, hi in law.bounds])
     for name, pair in _checked_names("bounds", bounds, law).items():
@@ -347,7 +349,7 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds):
         start[k] = check_real(f"p0[{name!r}]", guess)
         if not lower[k] <= start[k] <= upper[k]:
             raise ValueError(f"p0[{name!r}] must lie within its bounds ({lower[k]}, {upper[k]}), got {guess}")
-    return t, y, w, start, lower, upper, weighted
+    return t, y, sigma_rows, start, lower, upper
 
 
 def _checked_names(field: str, mapping, law: Law) -> dict:
@@ -390,7 +392,9 @@ def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof
     coords["parameter"] = ("parameter", list(law.parameters), labels)
     coords["parameter_2"] = ("parameter_2", list(law.parameters), labels)
     coords["parameter_units"] = ("parameter", units, {"units": "1", "long_name": "units of each parameter"})
-    coords["parameter_long_name"] = ("parameter", list(law.long_names), {"units": "1", "long_name": "meaning of each parameter"})
+    coords["parameter_long_name"] = (
+        "parameter", list(law.long_names), {"units": "1", "long_name": "meaning of each parameter"}
+    )
     per_point = {"units": "1"}
     chi_units = "1" if weighted else f"({data_units})^2"
     variables = {

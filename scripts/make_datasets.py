@@ -119,7 +119,8 @@ def annealing_dataset(seed) -> xr.Dataset:
     formula = "reversible: " + ANNEALING_RULES["reversible"] + "; irreversible: " + ANNEALING_RULES["irreversible"]
     return xr.Dataset(
         {
-            "density": ("step", density, {**DENSITY_ATTRS, "long_name": "steady packing fraction rho at each step (synthetic)"}),
+            "density": ("step", density,
+                        {**DENSITY_ATTRS, "long_name": "steady packing fraction rho at each step (synthetic)"}),
             "noise_sd": ((), NOISE_SD, {"units": "1", "long_name": "standard deviation of the added noise"}),
         },
         coords={
