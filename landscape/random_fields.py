@@ -86,8 +86,9 @@ def gaussian_field(
     ``sum over m of C(r + m L)``:
 
     - ``"periodic"``: the ring is the landscape (``L = n_sites``), so the last
-      site is correlated with the first like neighbours are; the wrapped terms
-      add at most ``amplitude**2 * exp(-n_sites**2 / (8 correlation_length**2))``,
+      site is correlated with the first like neighbours are; at lags up to
+      ``n_sites / 2`` the wrapped terms add about
+      ``amplitude**2 * exp(-n_sites**2 / (8 correlation_length**2))`` at most,
       negligible unless the correlation length approaches ``n_sites / 4``;
     - ``"reflecting"``: the field is cut from a ring at least
       ``n_sites + 8 correlation_length`` long, so the ends are not correlated

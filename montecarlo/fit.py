@@ -240,7 +240,8 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
         dims, ``parameter``, ``parameter_2``), ``fitted`` (the dims of ``data``),
         ``chi_square``, ``reduced_chi_square``, ``r_squared``, ``converged``
         (other dims) and ``degrees_of_freedom``; the units of each parameter
-        are in the ``parameter_units`` coordinate.
+        are in the ``parameter_units`` coordinate. ``r_squared`` is NaN where
+        the data along ``dim`` are constant (R^2 is then undefined).
     """
     t, y, sigma_rows, start, lower, upper = _checked_inputs(data, law, dim, sigma, p0, bounds)
     weighted = sigma_rows is not None
