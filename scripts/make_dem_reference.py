@@ -45,7 +45,8 @@ def main():
         p, phi_min=prm["phi_min"], phi_max=prm["phi_max"], cycles=prm["cycles"],
         strain_rate=prm["strain_rate"], sample_every=prm["sample_every"], progress=True)
     wall = time.perf_counter() - t0
-    fit = dem_link.fit_stretched_exponential(hist, fixed={"mu": 1.0})  # the seed's mu
+    fit = dem_link.fit_stretched_exponential(hist, fixed={"mu": 1.0, "beta": 0.3})
+    free = dem_link.fit_stretched_exponential(hist)
     save_reference(hist, traces, args.out, extra_attrs={
         "script": "scripts/make_dem_reference.py", "wall_time_s": round(wall, 1),
         "script_parameters": json.dumps(prm)})
@@ -53,8 +54,10 @@ def main():
     print(f"wrote {args.out}: {size / 1e6:.2f} MB, wall time {wall:.0f} s")
     print(hist["phi_J"].to_pandas().round(4))
     print(hist["coordination_J"].to_pandas().round(2))
-    print("stretched exponential, mu fixed at 1:")
+    print("stretched exponential with the seed's shape (mu = 1, beta = 0.3 fixed):")
     print(fit["value"].to_pandas(), fit["stderr"].to_pandas(), sep="\n")
+    print("all four parameters free (ill-conditioned with 10 cycles):")
+    print(free["value"].to_pandas(), free["stderr"].to_pandas(), sep="\n")
 
 
 if __name__ == "__main__":
