@@ -15,13 +15,13 @@
 
 from landscape import __version__
 
-from . import plotting
+from . import datasets, fit, plotting
 from .engines import ENGINES, run
 from .protocols import PROTOCOLS, Annealing, Jump, Schedule, Stage, Tapping
 from .scans import SCAN_FIELDS, scan
 from .scene import DEFAULT_SAMPLES, OBSERVABLES, Scene, log_spaced_taps
 
 __all__ = [
-    "Scene", "Tapping", "Annealing", "Jump", "Schedule", "Stage", "run", "scan", "plotting", "ENGINES", "SCAN_FIELDS", "OBSERVABLES", "PROTOCOLS",
+    "Scene", "Tapping", "Annealing", "Jump", "Schedule", "Stage", "run", "scan", "plotting", "fit", "datasets", "ENGINES", "SCAN_FIELDS", "OBSERVABLES", "PROTOCOLS",
     "DEFAULT_SAMPLES", "log_spaced_taps", "__version__",
 ]

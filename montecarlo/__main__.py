@@ -1,4 +1,10 @@
-"""Command line: ``python -m montecarlo demo|run SCENE.toml [--out DIR]``."""
+"""Command line.
+
+- ``python -m montecarlo demo [--out DIR]``: slow compaction on the built-in default scene;
+- ``python -m montecarlo run SCENE.toml [--out DIR]``: a scene written as TOML;
+- ``python -m montecarlo scan SCENE.toml --grid temperature=0.5,1,2 [--grid ...]
+  [--store scan.nc] [--workers N] [--out DIR]``: a scan over a grid, resumable.
+"""
 
 from __future__ import annotations
 
@@ -37,6 +43,45 @@ def _run_file(path, out: Path, stem: str, progress: bool = True):
     return ds
 
 
+def _parse_grid(items) -> dict:
+    """``["temperature=0.5,1,2"]`` -> ``{"temperature": [0.5, 1.0, 2.0]}`` (ints stay ints)."""
+    grid = {}
+    for item in items:
+        name, sep, values = item.partition("=")
+        if not sep or not values:
+            raise ValueError(f"--grid must read NAME=V1,V2,..., got {item!r}")
+        words = values.split(",")
+        try:
+            grid[name] = [int(w) for w in words]
+        except ValueError:
+            try:
+                grid[name] = [float(w) for w in words]
+            except ValueError:
+                raise ValueError(f"--grid {name} needs numbers, got {values!r}") from None
+    return grid
+
+
+def _scan_file(path, grid_items, store, workers, out: Path):
+    from .plotting import plot_compaction
+    from .scans import scan
+    from .scenefile import load_scene_file
+
+    scene, options = load_scene_file(path)
+    grid = {**options["grid"], **_parse_grid(grid_items)}
+    if not grid:
+        raise ValueError("scan needs a grid: give --grid NAME=V1,V2,... or a list of temperatures in the file")
+    start = time.perf_counter()
+    ds = scan(scene, engine=options["engine"], store=store, workers=workers, progress=True, **grid)
+    elapsed = time.perf_counter() - start
+    stem = Path(path).stem
+    out.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(out / f"{stem}_scan.nc")
+    if "density" in ds and list(grid) == ["temperature"] and "realization" not in ds.dims:
+        plot_compaction(ds).figure.savefig(out / f"{stem}_scan.png", dpi=120)
+    print(f"scan of {ds.attrs['scan_grid']} in {elapsed:.1f} s; wrote {out / f'{stem}_scan.nc'}")
+    return ds
+
+
 def _print_table(ds, elapsed, out, stem):
     last = int(ds.tap[-1])
     print(f"\n{ds.attrs['engine']} run, {elapsed:.1f} s; final state after {last} taps:")
@@ -60,11 +105,21 @@ def main(argv=None) -> int:
     run_cmd = sub.add_parser("run", help="run a scene written as TOML")
     run_cmd.add_argument("scene", type=Path, help="the scene file")
     run_cmd.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    scan_cmd = sub.add_parser("scan", help="run a scene file over a grid of parameters")
+    scan_cmd.add_argument("scene", type=Path, help="the scene file")
+    scan_cmd.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                          help="a scanned field and its values (repeat for more dimensions)")
+    scan_cmd.add_argument("--store", type=Path, default=None,
+                          help="NetCDF file; finished points are kept beside it so a rerun resumes")
+    scan_cmd.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
+    scan_cmd.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
     args = parser.parse_args(argv)
     try:
         if args.command == "demo":
             with resources.as_file(DEFAULT_SCENE) as path:
                 _run_file(path, args.out, "compaction")
+        elif args.command == "scan":
+            _scan_file(args.scene, args.grid, args.store, args.workers, args.out)
         else:
             _run_file(args.scene, args.out, args.scene.stem)
     except (ValueError, TypeError, OSError) as exc:

@@ -8,12 +8,13 @@ import math
 import numpy as np
 import xarray as xr
 
+from landscape import Landscape
 from landscape.checks import check_choice
 from landscape.seeding import child_key
 
 from . import _kernels
 from ._progress import progress_bar
-from .results import build_dataset, merge_blocks
+from .results import build_dataset, combine_realizations, merge_blocks
 from .scene import Scene
 
 __all__ = ["run", "ENGINES"]
@@ -64,12 +65,12 @@ def _chunked(taps, record, max_taps):
     return out_taps, out_record
 
 
-def _initial_state(scene: Scene):
+def _initial_state(scene: Scene, key):
     state = np.empty((scene.walkers, 4), dtype=np.uint64)
-    _kernels.seed_walkers(child_key(scene.seed), 0, state)
+    _kernels.seed_walkers(key, 0, state)
     positions = np.empty(scene.walkers, dtype=np.int64)
     if isinstance(scene.start, str):  # "uniform": each walker's first draw
-        _kernels.draw_uniform_sites(state, scene.landscape.n_sites, positions)
+        _kernels.draw_uniform_sites(state, scene.n_sites, positions)
     else:
         positions[:] = scene.start
     return positions, state
@@ -122,7 +123,7 @@ _POSITION_OBSERVABLES = ("positions", "msd", "mad", "two_time", "occupation")
 
 def _position_observables(scene, start, unwrapped) -> dict:
     """Observables built from the unwrapped positions at the samples (rows)."""
-    n = scene.landscape.n_sites
+    n = scene.n_sites
     data = {}
     if "positions" in scene.observables:
         data["positions"] = (("tap", "walker"), unwrapped % n)
@@ -146,8 +147,7 @@ def _position_observables(scene, start, unwrapped) -> dict:
 
 
 def _run_sampler(stepper_class, name):
-    def run_engine(scene: Scene, progress: bool):
-        ls = scene.landscape
+    def run_engine(scene: Scene, ls, key, progress: bool):
         periodic = ls.boundary == "periodic"
         n_samples = len(scene.sample_taps)
         n_blocks = -(-scene.walkers // _kernels.BLOCK)
@@ -156,7 +156,7 @@ def _run_sampler(stepper_class, name):
         keep_positions = any(o in scene.observables for o in _POSITION_OBSERVABLES)
         positions_out = np.empty((n_samples if keep_positions else 0, scene.walkers), dtype=np.int64)
         scale = _energy_scale(ls.energy)
-        positions, state = _initial_state(scene)
+        positions, state = _initial_state(scene, key)
         start = positions.copy()
         winding = np.zeros(scene.walkers, dtype=np.int64)
         stepper = stepper_class(ls, scene.walkers)
@@ -189,7 +189,8 @@ def _run_sampler(stepper_class, name):
     return run_engine
 
 
-#: Engines by name. Each takes (scene, progress) and returns (data, sample_steps, attrs).
+#: Engines by name. Each takes (scene, landscape, walker key, progress) and returns
+#: (data, sample_steps, attrs).
 ENGINES = {
     "metropolis": _run_sampler(_MetropolisStepper, "metropolis"),
     "rejection_free": _run_sampler(_RejectionFreeStepper, "rejection_free"),
@@ -236,5 +237,23 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
         steps = sum(s.taps * s.steps_per_tap for s in scene.protocol.stages())
         progress = scene.walkers * steps >= 2 * 10**8
     log.debug("running %s with engine %s", scene, engine)
-    data, sample_steps, attrs = ENGINES[engine](scene, bool(progress))
-    return build_dataset(scene, engine=engine, sample_steps=sample_steps, data=data, extra_attrs=attrs)
+    if isinstance(scene.landscape, Landscape):
+        return _run_on(scene, scene.landscape, child_key(scene.seed), engine, bool(progress))
+    datasets = []
+    with progress_bar(scene.realizations, "realizations", bool(progress) and scene.realizations > 1,
+                      unit="landscape") as bar:
+        for r in range(scene.realizations):
+            ls = scene.landscape.build(_realization_seed(scene.seed, r))
+            datasets.append(_run_on(scene, ls, child_key(scene.seed, 1, r), engine, bool(progress)))
+            bar.update()
+    return combine_realizations(datasets)
+
+
+def _realization_seed(seed: np.random.SeedSequence, r: int) -> np.random.SeedSequence:
+    """Landscape r's seed: a child of the scene's seed named (0, r)."""
+    return np.random.SeedSequence(seed.entropy, spawn_key=tuple(seed.spawn_key) + (0, r))
+
+
+def _run_on(scene, ls, key, engine, progress):
+    data, sample_steps, attrs = ENGINES[engine](scene, ls, key, progress)
+    return build_dataset(scene, ls, engine=engine, sample_steps=sample_steps, data=data, extra_attrs=attrs)

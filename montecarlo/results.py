@@ -8,7 +8,7 @@ import xarray as xr
 import landscape as _landscape
 from landscape import ENERGY_UNITS
 
-__all__ = ["VARIABLE_ATTRS", "build_dataset", "merge_blocks"]
+__all__ = ["VARIABLE_ATTRS", "build_dataset", "combine_realizations", "merge_blocks"]
 
 #: units and long_name of every variable and coordinate a run can produce.
 VARIABLE_ATTRS = {
@@ -31,6 +31,13 @@ VARIABLE_ATTRS = {
     "stage": {"units": "1", "long_name": "protocol stage of the sample"},
     "cycle": {"units": "1", "long_name": "annealing cycle of the sample"},
     "branch": {"units": "1", "long_name": "annealing branch of the sample (up or down)"},
+    "realization": {"units": "1", "long_name": "landscape realization"},
+    "v_min": {"units": ENERGY_UNITS, "long_name": "lowest energy of the landscape realization"},
+    "v_mean": {"units": ENERGY_UNITS, "long_name": "mean energy of the landscape realization"},
+    "energy_quenched": {"units": ENERGY_UNITS, "long_name": "quenched average of the mean energy over realizations"},
+    "energy_quenched_sem": {"units": ENERGY_UNITS, "long_name": "standard error of the quenched average energy"},
+    "density_quenched": {"units": "1", "long_name": "quenched average of the density over realizations"},
+    "density_quenched_sem": {"units": "1", "long_name": "standard error of the quenched average density"},
 }
 
 
@@ -53,8 +60,9 @@ def merge_blocks(mean_blocks: np.ndarray, m2_blocks: np.ndarray, counts: np.ndar
     return mean, m2 / n
 
 
-def build_dataset(scene, *, engine: str, sample_steps, data: dict, extra_attrs: dict | None = None) -> xr.Dataset:
-    """The result of one run as an ``xarray.Dataset`` (see DESIGN.md, Results)."""
+def build_dataset(scene, landscape, *, engine: str, sample_steps, data: dict,
+                  extra_attrs: dict | None = None) -> xr.Dataset:
+    """The result of one run on one ``landscape`` as an ``xarray.Dataset`` (DESIGN.md, Results)."""
     taps = np.asarray(scene.sample_taps, dtype=np.int64)
     coords = {
         "tap": ("tap", taps, VARIABLE_ATTRS["tap"]),
@@ -76,7 +84,7 @@ def build_dataset(scene, *, engine: str, sample_steps, data: dict, extra_attrs: 
         if "walker" in dims and "walker" not in coords:
             coords["walker"] = ("walker", np.arange(scene.walkers, dtype=np.int64), VARIABLE_ATTRS["walker"])
         if "site" in dims and "site" not in coords:
-            coords["site"] = ("site", np.arange(scene.landscape.n_sites, dtype=np.int64), VARIABLE_ATTRS["site"])
+            coords["site"] = ("site", np.arange(landscape.n_sites, dtype=np.int64), VARIABLE_ATTRS["site"])
         if "tap_w" in dims and "tap_w" not in coords:
             coords["tap_w"] = ("tap_w", taps, VARIABLE_ATTRS["tap_w"])
     attrs = {
@@ -85,9 +93,29 @@ def build_dataset(scene, *, engine: str, sample_steps, data: dict, extra_attrs: 
         "version": _landscape.__version__,
         "engine": engine,
         "seed_entropy": scene.to_dict()["seed_entropy"],
-        "landscape_v_min": scene.landscape.v_min,
-        "landscape_v_mean": scene.landscape.v_mean,
+        "landscape_v_min": landscape.v_min,
+        "landscape_v_mean": landscape.v_mean,
         "scene": scene.to_json(),
     }
     attrs.update(extra_attrs or {})
     return xr.Dataset(variables, coords=coords, attrs=attrs)
+
+
+def combine_realizations(datasets: list) -> xr.Dataset:
+    """Stack per-realization results along ``realization`` and add quenched averages
+    (means over realizations; their standard errors when there are at least two)."""
+    v_min = [ds.attrs["landscape_v_min"] for ds in datasets]
+    v_mean = [ds.attrs["landscape_v_mean"] for ds in datasets]
+    out = xr.concat(datasets, dim="realization", coords="minimal", compat="override", join="exact",
+                    combine_attrs="drop_conflicts")
+    r = len(datasets)
+    out = out.assign_coords(realization=("realization", np.arange(r), VARIABLE_ATTRS["realization"]))
+    out["v_min"] = ("realization", np.array(v_min), VARIABLE_ATTRS["v_min"])
+    out["v_mean"] = ("realization", np.array(v_mean), VARIABLE_ATTRS["v_mean"])
+    for name in ("energy", "density"):
+        if name in out:
+            out[f"{name}_quenched"] = out[name].mean("realization").assign_attrs(VARIABLE_ATTRS[f"{name}_quenched"])
+            if r > 1:
+                sem = out[name].std("realization", ddof=1) / np.sqrt(r)
+                out[f"{name}_quenched_sem"] = sem.assign_attrs(VARIABLE_ATTRS[f"{name}_quenched_sem"])
+    return out

@@ -1,18 +1,35 @@
-"""``montecarlo.scan``: one scene over a grid of parameters, as one Dataset."""
+"""``montecarlo.scan``: one scene over a grid of parameters, as one Dataset.
+
+Points run in local processes by default, or on a Dask cluster when given a
+``client``. Each point's seed derives from the scene's seed and the point's
+values, so the result is the same serially, in processes and on Dask, and
+adding or reordering grid points never changes the others. With ``store=`` every
+finished point is written to disk as it completes (atomically), and a rerun
+with the same store computes only the points still missing.
+"""
 
 from __future__ import annotations
 
 import hashlib
 import itertools
 import json
+import logging
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
+from landscape.checks import check_integer
+
 from ._progress import progress_bar
-from .engines import run
+from .engines import ENGINES, run
 
 __all__ = ["scan", "SCAN_FIELDS"]
+
+log = logging.getLogger(__name__)
 
 #: Fields a scan can vary (scene fields, and scalar fields of the scene's protocol),
 #: with the attrs of the grid coordinate they become.
@@ -42,33 +59,56 @@ def _point_scene(scene, point: dict):
     return scene.replace(protocol=protocol, seed=_point_seed(scene.seed, point), **scene_changes)
 
 
-def scan(scene, *, engine: str = "metropolis", progress: bool | None = None, **grid) -> xr.Dataset:
-    """Run ``scene`` at every point of a grid and return one Dataset with the grid as dimensions.
+def _compute_point(scene, point: dict, engine: str) -> xr.Dataset:
+    """One grid point (runs in a worker process or on a Dask worker)."""
+    return run(_point_scene(scene, point), engine=engine, progress=False)
 
-    Parameters
-    ----------
-    scene : Scene
-        The base scene; each point replaces the scanned fields.
-    engine : str
-        Passed to :func:`montecarlo.run`.
-    progress : bool or None
-        Progress bar over the points (None: when there are several); long
-        runs show their own.
-    **grid : sequence
-        Field name -> values, for fields in ``SCAN_FIELDS`` that the scene's
-        protocol has (e.g. temperature, steps_per_tap, quench) and walkers.
-        Dimensions appear in the order given.
 
-    Each point's seed derives from the scene's seed and the point's values.
+def _init_worker(threads: int):
+    import numba
 
-    Examples
-    --------
-    >>> import landscape, montecarlo
-    >>> scene = montecarlo.Scene(landscape=landscape.sinai(500, seed=1), walkers=200,
-    ...                          protocol=montecarlo.Tapping(temperature=1.0, taps=100), seed=1)
-    >>> montecarlo.scan(scene, temperature=[0.5, 1.0]).density.dims
-    ('temperature', 'tap')
-    """
+    numba.set_num_threads(threads)
+
+
+class _Store:
+    """Finished points as NetCDF files in ``<store>.parts/``, one per point, written
+    atomically; the combined Dataset goes to ``<store>`` at the end."""
+
+    def __init__(self, path, identity: str):
+        self.path = Path(path)
+        self.parts = self.path.with_name(self.path.name + ".parts")
+        self.identity = identity
+        self.parts.mkdir(parents=True, exist_ok=True)
+
+    def _file(self, point: dict) -> Path:
+        return self.parts / (hashlib.sha256(json.dumps(point, sort_keys=True).encode()).hexdigest()[:24] + ".nc")
+
+    def load(self, point: dict):
+        path = self._file(point)
+        if not path.exists():
+            return None
+        with xr.open_dataset(path) as ds:
+            ds = ds.load()
+        if ds.attrs.get("scan_identity") != self.identity:
+            raise ValueError(
+                f"store {self.path} holds points of a different scan (another scene, engine or version); "
+                "give another store path or delete it")
+        del ds.attrs["scan_identity"]
+        return ds
+
+    def save(self, point: dict, ds: xr.Dataset):
+        path = self._file(point)
+        tmp = path.with_suffix(".tmp")
+        ds.assign_attrs(scan_identity=self.identity).to_netcdf(tmp)
+        os.replace(tmp, path)  # atomic: a part file is always complete
+
+    def finish(self, ds: xr.Dataset):
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        ds.to_netcdf(tmp)
+        os.replace(tmp, self.path)
+
+
+def _check_grid(scene, grid: dict):
     if not grid:
         raise ValueError(f"scan needs at least one field to vary, among {', '.join(SCAN_FIELDS)}")
     valid = [f for f in SCAN_FIELDS if f in _SCENE_FIELDS or f in scene.protocol.to_dict()]
@@ -81,24 +121,112 @@ def scan(scene, *, engine: str = "metropolis", progress: bool | None = None, **g
             raise ValueError(f"scan field {name} must not repeat values, got {list(values)}")
     if "walkers" in grid and "positions" in scene.observables:
         raise ValueError("scan over walkers cannot record positions (the walker dimension would differ)")
+
+
+def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None = None, store=None,
+         progress: bool | None = None, **grid) -> xr.Dataset:
+    """Run ``scene`` at every point of a grid and return one Dataset with the grid as dimensions.
+
+    Parameters
+    ----------
+    scene : Scene
+        The base scene; each point replaces the scanned fields.
+    engine : str
+        Passed to :func:`montecarlo.run`.
+    client : dask.distributed.Client, optional
+        Run the points on this Dask cluster (the ``dask`` extra).
+    workers : int, optional
+        Local worker processes (default: one per core, at most one per point;
+        1 runs in this process). Each worker gets an equal share of the numba
+        threads. Ignored with ``client``.
+    store : path, optional
+        A NetCDF file for the result; every finished point is saved beside it
+        (in ``<store>.parts/``) as it completes, so an interrupted scan resumes
+        where it stopped when rerun with the same store.
+    progress : bool or None
+        Progress bar over the points (None: when there are several).
+    **grid : sequence
+        Field name -> values, for fields in ``SCAN_FIELDS`` that the scene's
+        protocol has (e.g. temperature, steps_per_tap, quench) and walkers.
+        Dimensions appear in the order given.
+
+    Examples
+    --------
+    >>> import landscape, montecarlo
+    >>> scene = montecarlo.Scene(landscape=landscape.sinai(500, seed=1), walkers=200,
+    ...                          protocol=montecarlo.Tapping(temperature=1.0, taps=100), seed=1)
+    >>> montecarlo.scan(scene, temperature=[0.5, 1.0], workers=1).density.dims
+    ('temperature', 'tap')
+    """
+    _check_grid(scene, grid)
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
     names = list(grid)
-    values = [list(grid[n]) for n in names]
-    points = list(itertools.product(*values))
+    values = [[v.item() if hasattr(v, "item") else v for v in grid[n]] for n in names]
+    points = [dict(zip(names, combo)) for combo in itertools.product(*values)]
+    for point in points:  # every point's scene is validated before any work starts
+        _point_scene(scene, point)
+    cores = os.cpu_count() or 1
+    if workers is None:
+        workers = min(cores, len(points))
+    workers = check_integer("workers", workers, minimum=1)
     if progress is None:
         progress = len(points) > 1
-    results = []
+    identity = json.dumps({"scene": scene.to_json(), "engine": engine, "version": scene.to_dict().get("version", "")})
+    saved = _Store(store, identity) if store is not None else None
+    results = {}
+    if saved is not None:
+        for i, point in enumerate(points):
+            ds = saved.load(point)
+            if ds is not None:
+                results[i] = ds
+        log.info("scan: %d of %d points already in %s", len(results), len(points), store)
+    todo = [i for i in range(len(points)) if i not in results]
+
+    def finished(i, ds):
+        results[i] = ds
+        if saved is not None:
+            saved.save(points[i], ds)
+
     with progress_bar(len(points), "scan", bool(progress), unit="point") as bar:
-        for combo in points:
-            point = dict(zip(names, (v.item() if hasattr(v, "item") else v for v in combo)))
-            results.append(run(_point_scene(scene, point), engine=engine))
-            bar.update()
-    datasets = np.empty(len(points), dtype=object)
-    for i, (combo, ds) in enumerate(zip(points, results)):
+        bar.update(len(results))
+        if client is not None:
+            from distributed import as_completed as dask_completed
+
+            futures = {client.submit(_compute_point, scene, points[i], engine, pure=False): i for i in todo}
+            for future in dask_completed(futures):
+                finished(futures[future], future.result())
+                bar.update()
+        elif workers == 1 or len(todo) <= 1:
+            for i in todo:
+                finished(i, _compute_point(scene, points[i], engine))
+                bar.update()
+        else:
+            context = multiprocessing.get_context("spawn")  # never fork a process running numba threads
+            with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                                     initargs=(max(1, cores // workers),)) as pool:
+                futures = {pool.submit(_compute_point, scene, points[i], engine): i for i in todo}
+                try:
+                    for future in as_completed(futures):
+                        finished(futures[future], future.result())
+                        bar.update()
+                except BaseException:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
+    out = _combine(scene, names, values, [results[i] for i in range(len(points))])
+    if saved is not None:
+        saved.finish(out)
+    return out
+
+
+def _combine(scene, names, values, datasets) -> xr.Dataset:
+    grid = np.empty(len(datasets), dtype=object)
+    for i, (combo, ds) in enumerate(zip(itertools.product(*values), datasets)):
         ds = ds.drop_vars([n for n in names if n in ds.coords])
-        datasets[i] = ds.assign_coords({n: v for n, v in zip(names, combo)})
-    nested = datasets.reshape([len(v) for v in values]).tolist()
-    out = xr.combine_nested(nested, concat_dim=names, data_vars="all", coords="different", compat="equals", join="outer",
-                             combine_attrs="drop_conflicts").transpose(*names, ...)
+        grid[i] = ds.assign_coords({n: v for n, v in zip(names, combo)})
+    nested = grid.reshape([len(v) for v in values]).tolist()
+    out = xr.combine_nested(nested, concat_dim=names, data_vars="all", coords="different", compat="equals",
+                            join="outer", combine_attrs="drop_conflicts").transpose(*names, ...)
     for n in names:
         out[n].attrs = dict(SCAN_FIELDS[n])
     out.attrs["scene"] = scene.to_json()

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landscape import Landscape
+from landscape import Landscape, Recipe
 from landscape.checks import check_integer, check_memory
 from landscape.seeding import as_seed_sequence, seed_entropy
 
@@ -80,8 +80,9 @@ class Scene:
 
     Parameters
     ----------
-    landscape : landscape.Landscape
-        The energy landscape the walkers explore.
+    landscape : landscape.Landscape or landscape.Recipe
+        The energy landscape the walkers explore, or a recipe (generator and
+        parameters) from which ``realizations`` independent landscapes are built.
     walkers : int
         Number of independent walkers, >= 1.
     protocol : Tapping, Annealing, Jump or Schedule
@@ -105,6 +106,10 @@ class Scene:
     seed : int, numpy.random.SeedSequence or None
         None draws fresh entropy now, recorded in the scene, so a scene always
         reruns identically.
+    realizations : int
+        Independent landscape realizations (needs a ``Recipe``); results gain a
+        ``realization`` dimension and quenched averages. Realization r's landscape
+        and walkers derive from the seed and r alone.
 
     Examples
     --------
@@ -122,17 +127,23 @@ class Scene:
     observables: tuple = ("density", "energy")
     samples: object = None
     seed: object = None
+    realizations: int = 1
 
     def __post_init__(self):
-        if not isinstance(self.landscape, Landscape):
-            raise TypeError(f"landscape must be a landscape.Landscape, got {type(self.landscape).__name__}")
+        if not isinstance(self.landscape, (Landscape, Recipe)):
+            raise TypeError(
+                f"landscape must be a landscape.Landscape or landscape.Recipe, got {type(self.landscape).__name__}")
+        realizations = check_integer("realizations", self.realizations, minimum=1)
+        if realizations > 1 and not isinstance(self.landscape, Recipe):
+            raise ValueError(f"realizations must be 1 for a fixed Landscape (give a landscape.Recipe), got {realizations}")
+        object.__setattr__(self, "realizations", realizations)
         walkers = check_integer("walkers", self.walkers, minimum=1)
         object.__setattr__(self, "walkers", walkers)
         if not hasattr(self.protocol, "stages"):
             raise TypeError(f"protocol must be a protocol object such as Tapping, got {type(self.protocol).__name__}")
         object.__setattr__(self, "start", self._check_start(self.start, walkers))
         object.__setattr__(self, "observables", self._check_observables(self.observables))
-        if self.landscape.is_flat and "density" in self.observables:
+        if isinstance(self.landscape, Landscape) and self.landscape.is_flat and "density" in self.observables:
             raise ValueError("observables: 'density' is undefined on a flat landscape (v_mean == v_min)")
         object.__setattr__(self, "_sample_taps", _sample_taps(self.samples, self.protocol.total_taps,
                                                                self.protocol.default_samples()))
@@ -140,7 +151,7 @@ class Scene:
         check_memory("this scene", self.memory_estimate())
 
     def _check_start(self, start, walkers):
-        n = self.landscape.n_sites
+        n = self.n_sites
         if isinstance(start, str):
             if start != "uniform":
                 raise ValueError(f"start must be 'uniform', a site or an array of sites, got {start!r}")
@@ -181,7 +192,7 @@ class Scene:
 
     def memory_estimate(self) -> int:
         """Bytes the run allocates: walker state, acceptance table, recorded samples."""
-        w, s, n = self.walkers, len(self._sample_taps), self.landscape.n_sites
+        w, s, n = self.walkers, len(self._sample_taps), self.n_sites
         blocks = -(-w // BLOCK)
         total = w * (8 + 8 + 8 + 32) + 16 * n + 2 * 8 * blocks * s
         if any(o in self.observables for o in ("positions", "msd", "mad", "two_time", "occupation")):
@@ -190,11 +201,19 @@ class Scene:
             total += 2 * 8 * s * s + 8 * w * s
         if "occupation" in self.observables:
             total += 8 * s * n
+        if isinstance(self.landscape, Recipe):
+            total += 3 * 8 * n  # one realization's landscape at a time
         return total
+
+    @property
+    def n_sites(self) -> int:
+        """Sites of the landscape (of every realization of a recipe)."""
+        return self.landscape.n_sites
 
     def replace(self, **changes) -> "Scene":
         """A copy with some fields changed, validated again."""
-        fields = {f: getattr(self, f) for f in ("landscape", "walkers", "protocol", "start", "observables", "samples", "seed")}
+        fields = {f: getattr(self, f) for f in ("landscape", "walkers", "protocol", "start", "observables", "samples",
+                                                 "seed", "realizations")}
         fields.update(changes)
         return Scene(**fields)
 
@@ -212,6 +231,7 @@ class Scene:
             "observables": list(self.observables),
             "samples": list(self._sample_taps),
             "seed_entropy": seed_entropy(self.seed),
+            "realizations": self.realizations,
         }
 
     def to_json(self) -> str:

@@ -1,11 +1,14 @@
 """Scenes written as TOML files (see README, "Scene files").
 
 A scene file has top-level keys for the scene (``walkers``, ``start``,
-``observables``, ``samples``, ``seed``, ``engine``) and two tables:
-``[landscape]`` (``generator = "sinai"`` with its parameters, or
-``file = "energies.npy"`` with ``boundary``) and ``[protocol]``
-(``kind = "tapping"`` with its fields). A list of temperatures runs a scan
-over them. Unknown keys are refused, so a typo never passes silently.
+``observables``, ``samples``, ``seed``, ``engine``, ``realizations``) and two
+tables: ``[landscape]`` (``generator = "sinai"`` (or "traps",
+"gaussian_field") with its parameters, or ``file = "energies.npy"`` with
+``boundary``) and ``[protocol]`` (``kind = "tapping"``, "schedule",
+"annealing" or "jump" with its fields). With ``realizations = R`` the
+landscape table is a recipe (no ``seed``: realizations derive theirs from the
+scene's). A list of temperatures for tapping runs a scan over them. Unknown
+keys are refused, so a typo never passes silently.
 """
 
 from __future__ import annotations
@@ -21,11 +24,11 @@ from .engines import ENGINES
 from .protocols import PROTOCOLS
 from .scene import Scene
 
-__all__ = ["load_scene_file", "GENERATORS"]
+__all__ = ["load_scene_file"]
 
-#: Landscape generators a scene file can name.
-GENERATORS = {"sinai": _landscape.sinai}
-_SCENE_KEYS = {"walkers", "start", "observables", "samples", "seed", "engine", "landscape", "protocol"}
+GENERATORS = _landscape.GENERATORS
+_SCENE_KEYS = {"walkers", "start", "observables", "samples", "seed", "engine", "landscape", "protocol",
+               "realizations"}
 
 
 def _check_keys(table: dict, allowed, where: str):
@@ -34,7 +37,7 @@ def _check_keys(table: dict, allowed, where: str):
         raise ValueError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}")
 
 
-def _build_landscape(table: dict, base: Path):
+def _build_landscape(table: dict, base: Path, recipe: bool):
     table = dict(table)
     if "file" in table:
         _check_keys(table, {"file", "boundary"}, "[landscape] with file")
@@ -43,6 +46,8 @@ def _build_landscape(table: dict, base: Path):
     name = table.pop("generator", None)
     if name not in GENERATORS:
         raise ValueError(f"[landscape] generator must be one of {sorted(GENERATORS)} (or give file=), got {name!r}")
+    if recipe:
+        return _landscape.Recipe(generator=name, params=table)
     try:
         return GENERATORS[name](**table)
     except TypeError as exc:
@@ -62,20 +67,20 @@ def load_scene_file(path) -> tuple[Scene, dict]:
     for table in ("landscape", "protocol"):
         if not isinstance(doc.get(table), dict):
             raise ValueError(f"{path}: a [{table}] table is required")
-    ls = _build_landscape(doc["landscape"], path.parent)
+    ls = _build_landscape(doc["landscape"], path.parent, recipe="realizations" in doc)
     protocol_table = dict(doc["protocol"])
     kind = protocol_table.pop("kind", "tapping")
     if kind not in PROTOCOLS:
         raise ValueError(f"[protocol] kind must be one of {sorted(PROTOCOLS)}, got {kind!r}")
     grid = {}
-    if isinstance(protocol_table.get("temperature"), list):
+    if kind == "tapping" and isinstance(protocol_table.get("temperature"), list):
         grid["temperature"] = protocol_table["temperature"]
         protocol_table["temperature"] = grid["temperature"][0]
     try:
         protocol = PROTOCOLS[kind](**protocol_table)
     except TypeError as exc:
         raise ValueError(f"[protocol] {exc}") from None
-    fields = {k: doc[k] for k in ("walkers", "start", "observables", "samples", "seed") if k in doc}
+    fields = {k: doc[k] for k in ("walkers", "start", "observables", "samples", "seed", "realizations") if k in doc}
     scene = Scene(landscape=ls, protocol=protocol, **fields)
     engine = doc.get("engine", "metropolis")
     if engine not in ENGINES:

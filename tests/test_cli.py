@@ -15,7 +15,8 @@ EXAMPLE = ROOT / "examples" / "small_scene.toml"
 
 def test_example_scene_file_runs(tmp_path, capsys):
     assert main(["run", str(EXAMPLE), "--out", str(tmp_path)]) == 0
-    ds = xr.open_dataset(tmp_path / "small_scene.nc")
+    with xr.open_dataset(tmp_path / "small_scene.nc") as f:
+        ds = f.load()
     assert ds.density.dims == ("temperature", "tap")
     np.testing.assert_array_equal(ds.temperature.values, [0.8, 1.6])
     assert ds.sizes["tap"] == 30 and int(ds.tap[-1]) == 20000
@@ -72,3 +73,18 @@ def test_demo(tmp_path):
     ds = xr.open_dataset(tmp_path / "compaction.nc")
     assert ds.sizes["temperature"] >= 3 and int(ds.tap[-1]) >= 10**5
     assert (tmp_path / "compaction.png").exists()
+
+
+def test_scan_command_resumes_from_its_store(tmp_path, capsys):
+    args = ["scan", str(EXAMPLE), "--grid", "steps_per_tap=1,2", "--workers", "1",
+            "--store", str(tmp_path / "s.nc"), "--out", str(tmp_path)]
+    assert main(args) == 0
+    with xr.open_dataset(tmp_path / "small_scene_scan.nc") as f:
+        ds = f.load()
+    assert ds.density.dims == ("temperature", "steps_per_tap", "tap")
+    assert len(list((tmp_path / "s.nc.parts").glob("*.nc"))) == 4
+    assert main(args) == 0  # everything stored: nothing to compute, same result
+    with xr.open_dataset(tmp_path / "small_scene_scan.nc") as f:
+        xr.testing.assert_identical(ds, f.load())
+    assert main(["scan", str(EXAMPLE), "--grid", "steps_per_tap=a", "--out", str(tmp_path)]) == 2
+    assert "--grid steps_per_tap needs numbers" in capsys.readouterr().err

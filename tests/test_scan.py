@@ -1,4 +1,4 @@
-"""Scans: a grid of runs as one Dataset, seeds by identity."""
+"""Scans: a grid of runs as one Dataset, seeds by identity, processes, Dask, resume."""
 
 import numpy as np
 import pytest
@@ -6,15 +6,16 @@ import xarray as xr
 
 import landscape
 import montecarlo
-from montecarlo import Scene, Tapping
+from montecarlo import Scene, Tapping, scans
 from montecarlo.scans import _point_scene, scan
 
 SCENE = Scene(landscape=landscape.sinai(300, seed=1), walkers=300,
               protocol=Tapping(temperature=1.0, taps=200), samples=10, seed=17)
+GRID = {"temperature": [0.5, 1.0, 1.5, 2.0]}
 
 
 def test_grid_dimensions_and_points_equal_single_runs():
-    ds = scan(SCENE, temperature=[0.5, 1.5], steps_per_tap=[1, 3], progress=False)
+    ds = scan(SCENE, temperature=[0.5, 1.5], steps_per_tap=[1, 3], workers=1, progress=False)
     assert ds.density.dims == ("temperature", "steps_per_tap", "tap")
     assert ds.temperature.attrs["units"] == "epsilon"
     point = {"temperature": 1.5, "steps_per_tap": 3}
@@ -23,10 +24,61 @@ def test_grid_dimensions_and_points_equal_single_runs():
 
 
 def test_adding_points_leaves_the_others_unchanged():
-    small = scan(SCENE, temperature=[1.0, 2.0], progress=False)
-    large = scan(SCENE, temperature=[0.3, 2.0, 1.0, 4.0], progress=False)
+    small = scan(SCENE, temperature=[1.0, 2.0], workers=1, progress=False)
+    large = scan(SCENE, temperature=[0.3, 2.0, 1.0, 4.0], workers=1, progress=False)
     xr.testing.assert_equal(small.energy, large.energy.sel(temperature=[1.0, 2.0]))
     assert not np.array_equal(large.energy.sel(temperature=1.0), large.energy.sel(temperature=2.0))
+
+
+def test_serial_processes_and_dask_give_identical_results():
+    distributed = pytest.importorskip("distributed")
+    serial = scan(SCENE, workers=1, progress=False, **GRID)
+    xr.testing.assert_identical(serial, scan(SCENE, workers=2, progress=False, **GRID))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            xr.testing.assert_identical(serial, scan(SCENE, client=client, progress=False, **GRID))
+
+
+def test_interrupted_scan_resumes_without_recomputing(tmp_path, monkeypatch):
+    store = tmp_path / "scan.nc"
+    reference = scan(SCENE, workers=1, progress=False, **GRID)
+    computed = []
+    real = scans._compute_point
+
+    def interrupted_after_two(scene, point, engine):
+        if len(computed) == 2:
+            raise KeyboardInterrupt  # the user stops the scan during the third point
+        computed.append(point["temperature"])
+        return real(scene, point, engine)
+
+    monkeypatch.setattr(scans, "_compute_point", interrupted_after_two)
+    with pytest.raises(KeyboardInterrupt):
+        scan(SCENE, workers=1, store=store, progress=False, **GRID)
+    assert len(list((tmp_path / "scan.nc.parts").glob("*.nc"))) == 2 and not store.exists()
+
+    resumed = []
+
+    def counting(scene, point, engine):
+        resumed.append(point["temperature"])
+        return real(scene, point, engine)
+
+    monkeypatch.setattr(scans, "_compute_point", counting)
+    ds = scan(SCENE, workers=1, store=store, progress=False, **GRID)
+    assert sorted(resumed) == [1.5, 2.0]  # only the points not stored
+    xr.testing.assert_identical(ds, reference)
+    with xr.open_dataset(store) as back:
+        xr.testing.assert_identical(back.load(), reference)
+    # A third run computes nothing at all.
+    resumed.clear()
+    scan(SCENE, workers=1, store=store, progress=False, **GRID)
+    assert resumed == []
+
+
+def test_store_of_another_scan_is_refused(tmp_path):
+    store = tmp_path / "scan.nc"
+    scan(SCENE, workers=1, store=store, progress=False, temperature=[1.0])
+    with pytest.raises(ValueError, match="holds points of a different scan"):
+        scan(SCENE.replace(walkers=301), workers=1, store=store, progress=False, temperature=[1.0])
 
 
 @pytest.mark.parametrize(
@@ -34,6 +86,7 @@ def test_adding_points_leaves_the_others_unchanged():
     [
         ({}, "at least one field"),
         ({"taps": [1, 2]}, "scan field must be one of"),
+        ({"temperature_after": [1.0]}, "scan field must be one of"),  # not a field of Tapping
         ({"temperature": []}, "non-empty sequence"),
         ({"temperature": [1.0, 1.0]}, "must not repeat"),
         ({"temperature": [1.0, -1.0]}, "temperature must be > 0"),
@@ -41,4 +94,11 @@ def test_adding_points_leaves_the_others_unchanged():
 )
 def test_bad_scans(grid, words):
     with pytest.raises(ValueError, match=words):
-        scan(SCENE, progress=False, **grid)
+        scan(SCENE, progress=False, workers=1, **grid)
+
+
+def test_bad_workers_and_engine():
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        scan(SCENE, workers=0, temperature=[1.0])
+    with pytest.raises(ValueError, match="engine must be one of"):
+        scan(SCENE, engine="fast", temperature=[1.0])

@@ -59,7 +59,7 @@ def test_bad_tapping(kwargs, error, words):
         ({"samples": 500}, ValueError, "samples must be between 2 and taps"),
         ({"samples": [1.5]}, TypeError, "samples"),
         ({"seed": "abc"}, TypeError, "seed must be an int"),
-        ({"landscape": np.zeros(10)}, TypeError, "landscape must be a landscape.Landscape"),
+        ({"landscape": np.zeros(10)}, TypeError, "landscape must be a landscape.Landscape or landscape.Recipe"),
         ({"protocol": 1.0}, TypeError, "protocol must be"),
         ({"landscape": Landscape(energy=[1.0, 1.0])}, ValueError, "flat landscape"),
     ],
