@@ -30,7 +30,7 @@ def _run_file(path, out: Path, stem: str, progress: bool = True):
     scene, options = load_scene_file(path)
     start = time.perf_counter()
     if options["grid"]:
-        ds = scan(scene, engine=options["engine"], progress=progress, **options["grid"])
+        ds = scan(scene, engine=options["engine"], workers=1, progress=progress, **options["grid"])
     else:
         ds = run(scene, engine=options["engine"], progress=progress)
     elapsed = time.perf_counter() - start

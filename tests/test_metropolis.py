@@ -176,3 +176,21 @@ def test_rejection_free_and_metropolis_positions_agree(boundary, temperature, st
     # Discrete positions make KS conservative; a true difference of the laws of
     # 1 % in any CDF value would give p ~ 1e-3 at this sample size.
     assert scipy.stats.ks_2samp(a, b).pvalue > 1e-3
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_two_time_and_occupation_against_twin(engine):
+    ls = landscape.sinai(30, step=0.7, boundary="periodic", seed=3)
+    walkers, taps = 260, 40
+    scene = Scene(landscape=ls, walkers=walkers, samples=[0, 3, 10, 25, 40], seed=8,
+                  protocol=Tapping(temperature=1.5, taps=taps, steps_per_tap=2),
+                  observables=("two_time", "occupation"))
+    ds = montecarlo.run(scene, engine=engine)
+    u = TWINS[engine](ls.energy, "periodic", 1.5, 2, taps, child_key(scene.seed), walkers, "uniform")
+    u = u[[0, 3, 10, 25, 40]]
+    for j in range(5):
+        np.testing.assert_allclose(ds.two_time_msd.values[j], ((u - u[j]) ** 2).mean(axis=1), rtol=1e-12)
+        np.testing.assert_allclose(ds.two_time_overlap.values[j], (u % 30 == u[j] % 30).mean(axis=1))
+    np.testing.assert_array_equal(ds.occupation.values, [np.bincount(row % 30, minlength=30) for row in u])
+    assert ds.two_time_msd.dims == ("tap_w", "tap") and ds.occupation.dims == ("tap", "site")
+    np.testing.assert_array_equal(np.diag(ds.two_time_overlap.values), 1.0)
