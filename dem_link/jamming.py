@@ -136,7 +136,8 @@ def shear_jamming_strain(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHO
 
 
 def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
-                   strain_rate: float, sample_every: int = 100, dt: float | None = None,
+                   strain_rate: float, unload_strain_rate: float | None = None,
+                   sample_every: int = 100, dt: float | None = None,
                    threshold: float = P_STAR_THRESHOLD, progress: bool = False,
                    checkpoint_prefix=None) -> tuple[xr.Dataset, dict]:
     """Jamming-point histories for one or several over-compression amplitudes.
@@ -152,7 +153,8 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
     hists, traces = [], {}
     for a in amps:
         proto = CyclicCompression(phi_min=phi_min, phi_max=float(a), cycles=cycles,
-                                  strain_rate=strain_rate)
+                                  strain_rate=strain_rate,
+                                  unload_strain_rate=unload_strain_rate)
         ck = None if checkpoint_prefix is None else f"{checkpoint_prefix}_{a:.4f}.npz"
         res = run(packing, proto, dt=dt, sample_every=sample_every, progress=progress,
                   checkpoint=ck)

@@ -51,6 +51,10 @@ class CyclicCompression:
         cycles (int): number of cycles M >= 1.
         strain_rate (float): [1/s] volumetric strain rate |d ln V / dt| > 0
             (each axis at a third of it).
+        unload_strain_rate (float or None): [1/s] rate of the unloadings,
+            default ``strain_rate``. The jamming point is found on the
+            unloading; it needs a slow rate there: for the seed's material
+            phi_J from 1000 1/s lies about 0.004 below phi_J from 200 1/s.
 
     Example:
         >>> CyclicCompression(phi_min=0.6, phi_max=0.7, cycles=2, strain_rate=500.0).cycles
@@ -61,9 +65,13 @@ class CyclicCompression:
     phi_max: float
     cycles: int
     strain_rate: float
+    unload_strain_rate: float | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
+        if self.unload_strain_rate is not None:
+            set_(self, "unload_strain_rate", _v.real("unload_strain_rate",
+                                                     self.unload_strain_rate, positive=True))
         set_(self, "phi_min", _v.real("phi_min", self.phi_min, positive=True, maximum=1.0))
         set_(self, "phi_max", _v.real("phi_max", self.phi_max, positive=True, maximum=1.0))
         if not self.phi_max > self.phi_min:
@@ -77,13 +85,14 @@ class CyclicCompression:
             raise ValueError(f"phi_max={self.phi_max} must exceed the packing's "
                              f"volume fraction {phi0:.6g}")
         r = self.strain_rate / 3.0
+        ur = self.strain_rate if self.unload_strain_rate is None else self.unload_strain_rate
         out = []
         phi = phi0
         for m in range(1, self.cycles + 1):
             out.append(Segment((-r, -r, -r), _steps(math.log(self.phi_max / phi),
                                                      self.strain_rate, dt), m, STAGE_LOAD))
-            out.append(Segment((r, r, r), _steps(math.log(self.phi_max / self.phi_min),
-                                                  self.strain_rate, dt), m, STAGE_UNLOAD))
+            out.append(Segment((ur / 3.0,) * 3, _steps(math.log(self.phi_max / self.phi_min),
+                                                       ur, dt), m, STAGE_UNLOAD))
             phi = self.phi_min
         return out
 

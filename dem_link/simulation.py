@@ -15,6 +15,7 @@ import time as _time
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 
+import numba
 import numpy as np
 import xarray as xr
 
@@ -40,6 +41,11 @@ SKIN_FRACTION = 0.2
 BLOWUP_SPEED_FACTOR = 10.0
 
 CHECKPOINT_VERSION = 1
+
+#: Below this many spheres the kernels run on one thread: the work per step is
+#: too small to pay for the parallel regions (and on a busy machine waiting
+#: threads make it much slower). Results do not depend on the thread count.
+PARALLEL_MIN_N = 1000
 
 
 def package_version() -> str:
@@ -211,11 +217,17 @@ class Simulation:
         grow = np.exp(rates * self.dt)
         saved = self.get_state()
         mat = self.material
-        nbr, status, done, nreb = _kernels.run_steps(
-            self.pos, self.vel, self.force, self.vpred, self.radius, self.inv_mass,
-            self.box, rates, grow, mat.k_n, mat.gamma_n, mat.gamma_b, self.dt, n_steps,
-            self.nbr, self.nn, self.ref_s, self.ref_box, self.skin, self.rc_max,
-            self.bounds, self.fbuf, self.v2_max, self.scratch)
+        threads = numba.get_num_threads()
+        if self.n < PARALLEL_MIN_N:
+            numba.set_num_threads(1)
+        try:
+            nbr, status, done, nreb = _kernels.run_steps(
+                self.pos, self.vel, self.force, self.vpred, self.radius, self.inv_mass,
+                self.box, rates, grow, mat.k_n, mat.gamma_n, mat.gamma_b, self.dt, n_steps,
+                self.nbr, self.nn, self.ref_s, self.ref_box, self.skin, self.rc_max,
+                self.bounds, self.fbuf, self.v2_max, self.scratch)
+        finally:
+            numba.set_num_threads(threads)
         self.nbr = nbr
         self.n_rebuilds += nreb
         if status != _kernels.STATUS_OK:

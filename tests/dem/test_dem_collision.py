@@ -11,7 +11,8 @@ from dem_link import Material, Packing, Simulation
 def collide(mat, r1, r2, v0, dt=None):
     """Head-on collision; returns (contact duration [s], restitution)."""
     box = np.full(3, 20 * max(r1, r2) + 0.01)
-    gap = 0.05 * r1
+    mat_dt = mat.default_time_step() if dt is None else dt
+    gap = 10.3 * mat_dt * v0  # contact after about 10 steps of free flight
     x0 = 0.5 * box[0]
     pos = np.array([[x0 - r1 - gap / 2, box[1] / 2, box[2] / 2],
                     [x0 + r2 + gap / 2, box[1] / 2, box[2] / 2]])

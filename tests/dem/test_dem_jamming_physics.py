@@ -1,4 +1,11 @@
-"""Jamming physics on a small packing (slow: run with ``pytest -m slow tests/dem``)."""
+"""Jamming physics on a small packing (slow: run with ``pytest -m slow tests/dem``).
+
+N = 400, loading at a volumetric strain rate of 1000 1/s, unloading at 250 1/s
+(near jamming the relaxation slows down: at 1000 1/s the pressure keeps a foot
+of about 0.002 in phi below its linear extrapolation, at 200-250 1/s it is
+within about 5e-4), 3 cycles to phi_max = 0.68 and 0.85. About 3-5 minutes on
+one core.
+"""
 
 import numpy as np
 import pytest
@@ -8,10 +15,9 @@ from dem_link import cyclic_history, prepare, random_packing
 
 @pytest.fixture(scope="module")
 def histories():
-    p = prepare(random_packing(n=300, phi=0.3, seed=2), phi=0.60)
-    # volumetric strain rate 1000 1/s = strain 2e-6 per step, as in the shipped reference
-    return cyclic_history(p, phi_min=0.60, phi_max=[0.70, 0.80], cycles=3,
-                          strain_rate=1000.0, sample_every=100)
+    p = prepare(random_packing(n=400, phi=0.3, seed=5), phi=0.60)
+    return cyclic_history(p, phi_min=0.60, phi_max=[0.68, 0.85], cycles=3,
+                          strain_rate=1000.0, unload_strain_rate=250.0, sample_every=200)
 
 
 @pytest.mark.slow
@@ -27,21 +33,27 @@ def test_phi_j_range_and_coordination(histories):
 def test_pressure_linear_just_above_jamming(histories):
     hist, traces = histories
     for a, tr in traces.items():
-        m = int(tr["cycle"].max())
-        sel = ((tr["cycle"] == m) & (tr["stage"] == 1) & (tr["p_star"] > 1e-4)
-               & (tr["p_star"] < 5e-3)).values
-        x, y = tr["phi"].values[sel], tr["p_star"].values[sel]
-        c = np.polyfit(x, y, 1)
-        r2 = 1 - np.sum((y - np.polyval(c, x)) ** 2) / np.sum((y - y.mean()) ** 2)
-        # linear springs: p ~ (phi - phi_J) (O'Hern 2003); the fit's zero is phi_J
-        assert r2 > 0.98, (a, r2)
-        assert -c[1] / c[0] == pytest.approx(float(hist["phi_J"].sel(phi_max=a, cycle=m)),
-                                             abs=2e-3)
+        for m in (1, 2, 3):
+            pj = float(hist["phi_J"].sel(phi_max=a, cycle=m))
+            sel = ((tr["cycle"] == m) & (tr["stage"] == 1) & (tr["p_star"] > 1e-4)
+                   & (tr["p_star"] < 5e-3)).values
+            x, y = tr["phi"].values[sel], tr["p_star"].values[sel]
+            c = np.polyfit(x, y, 1)
+            r2 = 1 - np.sum((y - np.polyval(c, x)) ** 2) / np.sum((y - y.mean()) ** 2)
+            # linear springs: p ~ (phi - phi_J) (O'Hern 2003): a straight line whose zero
+            # is phi_J (1e-3 allowed for the rounding within p* < 1e-4 at a finite rate)
+            assert r2 > 0.99, (a, m, r2)
+            assert -c[1] / c[0] == pytest.approx(pj, abs=1e-3), (a, m)
+            # and the exponent of p* against phi - phi_J is near 1 (not 1.5 or 2)
+            e = np.polyfit(np.log(x - pj), np.log(y), 1)[0]
+            assert 0.8 < e < 1.3, (a, m, e)
 
 
 @pytest.mark.slow
 def test_higher_amplitude_gives_higher_phi_j(histories):
     hist, _ = histories
-    last = hist["phi_J"].sel(cycle=3)
-    # REFERENCE.md 3 [seed]: higher over-compression amplitude gives a higher phi_J
-    assert float(last.sel(phi_max=0.80)) > float(last.sel(phi_max=0.70))
+    # REFERENCE.md 3 [seed]: higher over-compression amplitude gives a higher phi_J;
+    # compared cycle by cycle (measured difference ~0.005, N=400 scatter ~0.002)
+    hi = hist["phi_J"].sel(phi_max=0.85)
+    lo = hist["phi_J"].sel(phi_max=0.68)
+    assert np.all(hi.values > lo.values)

@@ -70,7 +70,8 @@ def test_checkpoint_resume_equals_uninterrupted(start, tmp_path):
     xr.testing.assert_identical(again.trace, full.trace)
 
 
-def test_results_independent_of_thread_count(start):
+def test_results_independent_of_thread_count(start, monkeypatch):
+    monkeypatch.setattr(dem_link.simulation, "PARALLEL_MIN_N", 0)  # parallel even for N=120
     proto = DiagonalStrain(rates=(-300.0, 100.0, 0.0), duration=2000 * 2.0e-9)
     old = numba.get_num_threads()
     try:
