@@ -1,4 +1,4 @@
-"""Write a benchmark's table into README.md between its markers."""
+"""Print a benchmark's table and, when asked, write it into README.md between its markers."""
 
 from __future__ import annotations
 
@@ -16,3 +16,10 @@ def write_table(name: str, text: str) -> None:
         raise SystemExit(f"README.md has no {start} ... {end} block")
     block = f"{start}\n{text.strip()}\n{end}"
     README.write_text(re.sub(re.escape(start) + ".*?" + re.escape(end), lambda _: block, readme, flags=re.S))
+
+
+def report(name: str, table: str, readme: bool) -> None:
+    """Print ``table``; with ``readme`` also write it into README.md's ``name`` block."""
+    print(table)
+    if readme:
+        write_table(name, table)

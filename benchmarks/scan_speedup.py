@@ -19,6 +19,7 @@ import statistics
 import time
 
 import numba
+from _readme import report
 
 import landscape
 import montecarlo
@@ -66,12 +67,7 @@ def main():
         "|---|---:|---:|",
     ]
     lines += [f"| {name} | {t:.2f} s | {base / t:.2f}x |" for name, t in median.items()]
-    table = "\n".join(lines)
-    print(table)
-    if args.readme:
-        from _readme import write_table
-
-        write_table("scan_speedup", table)
+    report("scan_speedup", "\n".join(lines), args.readme)
 
 
 if __name__ == "__main__":

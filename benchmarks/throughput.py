@@ -28,6 +28,7 @@ import tempfile
 import time
 
 import numba
+from _readme import report
 import numpy as np
 
 import landscape
@@ -137,12 +138,7 @@ def main():
         f"| cold (empty numba cache) | {cold_import:.2f} s | {cold_run:.2f} s |",
         f"| from cache | {warm_import:.2f} s | {warm_run:.2f} s |",
     ]
-    table = "\n".join(lines)
-    print(table)
-    if args.readme:
-        from _readme import write_table
-
-        write_table("throughput", table)
+    report("throughput", "\n".join(lines), args.readme)
 
 
 if __name__ == "__main__":
