@@ -32,8 +32,9 @@ try:  # optional progress bar
 except ImportError:  # pragma: no cover - exercised only without tqdm
     _tqdm = None
 
-#: Default Verlet skin, as a fraction of r_min.
-SKIN_FRACTION = 0.2
+#: Default Verlet skin, as a fraction of r_min (0.5: measured fastest trade-off
+#: between list length and rebuilds for the dense seed material, N = 2197).
+SKIN_FRACTION = 0.5
 
 #: Blow-up guard: a non-affine speed above ``r_min sqrt(k_n / m_min)`` times
 #: this factor (a kinetic energy that would compress a contact by many radii)
@@ -78,7 +79,7 @@ class Simulation:
         dt (float or None): [s] time step; default
             ``material.default_time_step()`` (shortest contact time / 50). A step
             above ``material.stability_bound()`` is refused.
-        skin (float or None): [m] Verlet skin, default 0.2 r_min.
+        skin (float or None): [m] Verlet skin, default 0.5 r_min.
 
     Example:
         >>> from dem_link import random_packing
@@ -496,7 +497,7 @@ def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: in
         dt (float): [s] time step, default shortest contact time / 50.
         sample_every (int): measure every this many steps of each segment
             (and at the start and the end of every segment).
-        skin (float): [m] Verlet skin, default 0.2 r_min.
+        skin (float): [m] Verlet skin, default 0.5 r_min.
         progress (bool): show a tqdm bar (silently none without tqdm).
         checkpoint (path or None): write the full run state there (``.npz``)
             every ``checkpoint_every_s`` seconds of wall time and at the end;

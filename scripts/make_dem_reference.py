@@ -4,11 +4,12 @@ Parameters (recorded in the file's attrs):
   N = 1000 spheres, the seed's material (mean radius 1 mm, w = 3, 2000 kg/m^3,
   k_n = 5e8 kg/s^2, gamma_n = 1 kg/s, gamma_b = 0.1 kg/s), default time step
   (shortest contact time / 50), seed 2024; random start at phi = 0.3, fast
-  preparation to phi_min = 0.60 and relaxation (20000 steps); then from that
+  preparation to phi_min = 0.62 and relaxation (20000 steps); then from that
   same state, for each amplitude phi_max in (0.70, 0.80): 10 cycles of
-  isotropic compression to phi_max and decompression to phi_min at a
-  volumetric strain rate of 1000 1/s (strain 2e-6 per step), sampled every
-  100 steps; phi_J by the p* = 1e-5 threshold (dem_link.jamming).
+  isotropic compression to phi_max at a volumetric strain rate of 1000 1/s
+  (strain 2e-6 per step) and decompression to phi_min at 300 1/s (slower,
+  because the jamming point is read on the unloading), sampled every 200
+  steps; phi_J by the p* = 1e-5 threshold (dem_link.jamming).
 
 Run:  NUMBA_CACHE_DIR=/tmp/numba_dem python scripts/make_dem_reference.py [--quick]
 """
@@ -25,16 +26,20 @@ import numpy as np
 import dem_link
 from dem_link.reference import save_reference
 
-PARAMS = dict(n=1000, seed=2024, phi_start=0.3, phi_min=0.60, phi_max=(0.70, 0.80),
-              cycles=10, strain_rate=1000.0, sample_every=100)
+PARAMS = dict(n=1000, seed=2024, phi_start=0.3, phi_min=0.62, phi_max=(0.70, 0.80),
+              cycles=10, strain_rate=1000.0, unload_strain_rate=300.0, sample_every=200)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny run to test the script")
+    ap.add_argument("--threads", type=int, default=None, help="numba threads")
     ap.add_argument("--out", default=str(Path(dem_link.__file__).parent / "data"
                                          / "dem_reference.nc"))
     args = ap.parse_args()
+    if args.threads:
+        import numba
+        numba.set_num_threads(args.threads)
     prm = dict(PARAMS)
     if args.quick:
         prm.update(n=200, cycles=2)
@@ -43,7 +48,8 @@ def main():
     p = dem_link.prepare(p, phi=prm["phi_min"])
     hist, traces = dem_link.cyclic_history(
         p, phi_min=prm["phi_min"], phi_max=prm["phi_max"], cycles=prm["cycles"],
-        strain_rate=prm["strain_rate"], sample_every=prm["sample_every"], progress=True)
+        strain_rate=prm["strain_rate"], unload_strain_rate=prm["unload_strain_rate"],
+        sample_every=prm["sample_every"], progress=True)
     wall = time.perf_counter() - t0
     fit = dem_link.fit_stretched_exponential(hist, fixed={"mu": 1.0, "beta": 0.3})
     free = dem_link.fit_stretched_exponential(hist)

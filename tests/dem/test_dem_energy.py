@@ -17,7 +17,7 @@ def dense():
     make the drift over 1e4 steps about 5e-6 to 1.5e-5 at the default step.
     """
     p = prepare(random_packing(n=250, phi=0.3, seed=11), phi=0.70, relax_steps=0)
-    p = prepare(p.with_material(Material(gamma_b=20.0)), phi=0.70, relax_steps=10000)
+    p = prepare(p.with_material(Material(gamma_b=20.0)), phi=0.70, relax_steps=40000)
     p = p.with_material(Material(gamma_n=0.0, gamma_b=0.0))
     sim = Simulation(p)
     e_el = sim.measure()["elastic_energy"]
