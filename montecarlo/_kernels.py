@@ -338,3 +338,171 @@ def rejection_free_advance(
                             positions_out, i)
             positions[i], winding[i], wait[i] = np.int64(x), wind, w
             state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
+
+
+# --- The real-space renormalisation (Fisher, Le Doussal, Monthus) -----------------
+
+
+@njit(cache=True)
+def rg_extrema(energy, periodic):
+    """Sites of the strict local extrema, in order; they alternate min/max. With
+    reflecting walls an end site that is a maximum is left out (the wall is an
+    infinite barrier), so the sequence starts and ends with a minimum."""
+    n = energy.size
+    out = np.empty(n, dtype=np.int64)
+    m = 0
+    for x in range(n):
+        if periodic:
+            left, right = energy[(x - 1) % n], energy[(x + 1) % n]
+        else:
+            left = energy[x - 1] if x > 0 else np.inf
+            right = energy[x + 1] if x < n - 1 else np.inf
+        v = energy[x]
+        if (v < left and v < right) or (v > left and v > right):
+            out[m] = x
+            m += 1
+    return out[:m]
+
+
+@njit(cache=True, inline="always")
+def _heap_push(hf, hk, hn, size, f, k, nx):
+    i = size
+    hf[i], hk[i], hn[i] = f, k, nx
+    while i > 0:
+        parent = (i - 1) // 2
+        if hf[parent] < hf[i] or (hf[parent] == hf[i] and hk[parent] <= hk[i]):
+            break
+        hf[parent], hf[i] = hf[i], hf[parent]
+        hk[parent], hk[i] = hk[i], hk[parent]
+        hn[parent], hn[i] = hn[i], hn[parent]
+        i = parent
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _heap_pop(hf, hk, hn, size):
+    f, k, nx = hf[0], hk[0], hn[0]
+    size -= 1
+    hf[0], hk[0], hn[0] = hf[size], hk[size], hn[size]
+    i = 0
+    while True:
+        left, right, smallest = 2 * i + 1, 2 * i + 2, i
+        for c in (left, right):
+            if c < size and (hf[c] < hf[smallest] or (hf[c] == hf[smallest] and hk[c] < hk[smallest])):
+                smallest = c
+        if smallest == i:
+            break
+        hf[smallest], hf[i] = hf[i], hf[smallest]
+        hk[smallest], hk[i] = hk[i], hk[smallest]
+        hn[smallest], hn[i] = hn[i], hn[smallest]
+        i = smallest
+    return f, k, nx, size
+
+
+@njit(cache=True)
+def rg_decimate(energy, ext, periodic):
+    """Decimate the extrema ``ext`` (from ``rg_extrema``) in order of increasing barrier.
+
+    Repeatedly the smallest barrier Gamma = |V(e_k+1) - V(e_k)| is removed with both
+    its extrema (a min-heap; stale entries are skipped): the removed minimum's
+    valley joins the minimum across the removed maximum, and an interior bond's
+    neighbours merge into one bond with barrier F1 - F2 + F3 = |V(e_k+2) - V(e_k-1)|.
+    Stops at one minimum (reflecting) or one minimum and one maximum (ring).
+
+    Returns, per decimation in order: Gamma, the removed minimum's site, the removed
+    maximum's site, the site the minimum joins, and the signed displacement from
+    one to the other (across the removed maximum, whichever way round a ring that is).
+    """
+    n = energy.size
+    k_total = ext.size
+    prev = np.arange(-1, k_total - 1)
+    nxt = np.arange(1, k_total + 1)
+    nxt[k_total - 1] = -1
+    if periodic:
+        prev[0] = k_total - 1
+        nxt[k_total - 1] = 0
+    alive = np.ones(k_total, dtype=np.bool_)
+    cap = 2 * k_total + 2
+    hf, hk, hn = np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    size = 0
+    for k in range(k_total):
+        if nxt[k] >= 0 and (periodic or k < k_total - 1):
+            size = _heap_push(hf, hk, hn, size, abs(energy[ext[nxt[k]]] - energy[ext[k]]), k, nxt[k])
+    gamma = np.empty(k_total)
+    removed = np.empty(k_total, dtype=np.int64)
+    removed_max = np.empty(k_total, dtype=np.int64)
+    into = np.empty(k_total, dtype=np.int64)
+    shift = np.empty(k_total, dtype=np.int64)
+    count, done = k_total, 0
+    stop = 2 if periodic else 1
+    while size > 0 and count > stop:
+        f, a, b, size = _heap_pop(hf, hk, hn, size)
+        if not (alive[a] and alive[b] and nxt[a] == b):
+            continue  # stale: one of its extrema is gone or its neighbour changed
+        p, q = prev[a], nxt[b]
+        if energy[ext[a]] < energy[ext[b]]:  # a is the minimum; it escapes rightwards over b
+            low, high, dest, right = a, b, q, True
+        else:  # b is the minimum; it escapes leftwards over a
+            low, high, dest, right = b, a, p, False
+        src, dst = ext[low], ext[dest]
+        if periodic:
+            d = (dst - src) % n if right else -((src - dst) % n)
+        else:
+            d = dst - src
+        gamma[done], removed[done], removed_max[done], into[done], shift[done] = f, src, ext[high], dst, d
+        done += 1
+        alive[a] = False
+        alive[b] = False
+        count -= 2
+        if p >= 0:
+            nxt[p] = q
+        if q >= 0:
+            prev[q] = p
+        if p >= 0 and q >= 0 and count > stop:
+            size = _heap_push(hf, hk, hn, size, abs(energy[ext[q]] - energy[ext[p]]), p, q)
+    return gamma[:done], removed[:done], removed_max[:done], into[:done], shift[:done]
+
+
+@njit(cache=True)
+def rg_bottoms(n_sites, gamma, removed, into, shift, basins, sample_gammas, out):
+    """Valley bottoms of walkers at every sample scale, as unwrapped positions.
+
+    ``basins`` are the walkers' unwrapped positions at their starting minimum (the
+    zero-temperature basin); ``sample_gammas`` increase. Decimations with Gamma below
+    a sample's scale are applied as unions (minimum -> the one it joins, with the
+    displacement as weight); each walker's bottom is then its root.
+    """
+    parent = np.arange(n_sites)
+    offset = np.zeros(n_sites, dtype=np.int64)
+    done = 0
+    for j in range(sample_gammas.size):
+        while done < gamma.size and gamma[done] < sample_gammas[j]:
+            parent[removed[done]] = into[done]
+            offset[removed[done]] = shift[done]
+            done += 1
+        for w in range(basins.size):
+            site = basins[w] % n_sites
+            # find the root, summing displacements, then compress the path
+            root, total = site, 0
+            while parent[root] != root:
+                total += offset[root]
+                root = parent[root]
+            node, left = site, total
+            while parent[node] != node:
+                nxt_node, step = parent[node], offset[node]
+                parent[node], offset[node] = root, left
+                left -= step
+                node = nxt_node
+            out[j, w] = basins[w] + total
+
+
+@njit(cache=True)
+def descend_walkers(positions, winding, state, energy, periodic):
+    """Move every walker to rest at zero temperature (see ``_descend``)."""
+    n_sites = np.uint64(energy.size)
+    for i in prange(positions.shape[0]):
+        x, wind = np.uint64(positions[i]), winding[i]
+        s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+        x, wind, s0, s1, s2, s3 = _descend(x, wind, s0, s1, s2, s3, energy, periodic, n_sites)
+        positions[i], winding[i] = np.int64(x), wind
+        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3

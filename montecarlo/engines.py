@@ -9,7 +9,7 @@ import numpy as np
 import xarray as xr
 
 from landscape import Landscape
-from landscape.checks import check_choice
+from landscape.checks import check_choice, check_real
 from landscape.seeding import child_key
 
 from . import _kernels
@@ -189,15 +189,50 @@ def _run_sampler(stepper_class, name):
     return run_engine
 
 
-#: Engines by name. Each takes (scene, landscape, walker key, progress) and returns
-#: (data, sample_steps, attrs).
+def _run_rg(scene: Scene, ls, key, progress: bool, log_t0: float):
+    """Each walker at the bottom of its Gamma-valley, Gamma = T ln(t / t0) (see ``rg``)."""
+    from . import rg
+
+    stages = scene.protocol.stages()
+    if len(stages) != 1:
+        raise ValueError(f"engine 'rg' needs one temperature (a Tapping protocol), got {len(stages)} stages")
+    stage = stages[0]
+    decimation = rg.decimate(ls)
+    positions, state = _initial_state(scene, key)
+    start = positions.copy()
+    winding = np.zeros(scene.walkers, dtype=np.int64)
+    _kernels.descend_walkers(positions, winding, state, ls.energy, ls.boundary == "periodic")
+    basins = positions + winding * ls.n_sites
+    sample_steps = [t * stage.steps_per_tap for t in scene.sample_taps]
+    gammas = rg.scale(stage.temperature, sample_steps, log_t0)
+    unwrapped = rg.valley_bottoms(decimation, basins, gammas)
+    if scene.sample_taps[0] == 0:
+        unwrapped[0] = start  # tap 0 is the initial state itself
+    energy = ls.energy[unwrapped % ls.n_sites]
+    mean, var = energy.mean(axis=1), energy.var(axis=1)
+    data = {}
+    if "energy" in scene.observables:
+        data["energy"] = (("tap",), mean)
+        data["energy_var"] = (("tap",), var)
+    if "density" in scene.observables:
+        data["density"] = (("tap",), ls.density(mean))
+        data["density_var"] = (("tap",), var / (ls.v_mean - ls.v_min) ** 2)
+    if any(o in scene.observables for o in _POSITION_OBSERVABLES):
+        data.update(_position_observables(scene, start, unwrapped))
+    return data, sample_steps, {"rg_log_t0": log_t0}
+
+
+#: Engines by name. Each takes (scene, landscape, walker key, progress, **options) and
+#: returns (data, sample_steps, attrs).
 ENGINES = {
     "metropolis": _run_sampler(_MetropolisStepper, "metropolis"),
     "rejection_free": _run_sampler(_RejectionFreeStepper, "rejection_free"),
+    "rg": _run_rg,
 }
 
 
-def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = None) -> xr.Dataset:
+def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = None,
+        log_t0: float | None = None) -> xr.Dataset:
     """Run ``scene`` with ``engine`` and return the observables as an ``xarray.Dataset``.
 
     Parameters
@@ -208,10 +243,15 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
         "rejection_free" samples the same chain exactly by drawing, at each
         visit, the geometric number of steps before the walker moves and the
         direction of the move: far faster when acceptance is low (cold scenes),
-        slower when most proposals are accepted.
+        slower when most proposals are accepted; "rg" puts every walker at the
+        bottom of its renormalised valley at Gamma = T ln(t / t0) (asymptotic,
+        Gamma >> step, T; cost independent of t; see ``montecarlo.rg``).
     progress : bool or None
         Show a progress bar (tqdm, if installed); None shows one when the run
         has at least 2e8 walker-steps (about a second).
+    log_t0 : float, optional
+        ln t0 for engine "rg" (default ``rg.DEFAULT_LOG_T0`` = 4.0, calibrated
+        against Metropolis at T = step = 1).
 
     Returns
     -------
@@ -233,18 +273,25 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a montecarlo.Scene, got {type(scene).__name__}")
     check_choice("engine", engine, tuple(ENGINES))
+    options = {}
+    if engine == "rg":
+        from .rg import DEFAULT_LOG_T0
+
+        options["log_t0"] = DEFAULT_LOG_T0 if log_t0 is None else check_real("log_t0", log_t0)
+    elif log_t0 is not None:
+        raise ValueError(f"log_t0 is an option of engine 'rg' only, not of {engine!r}")
     if progress is None:
         steps = sum(s.taps * s.steps_per_tap for s in scene.protocol.stages())
         progress = scene.walkers * steps >= 2 * 10**8
     log.debug("running %s with engine %s", scene, engine)
     if isinstance(scene.landscape, Landscape):
-        return _run_on(scene, scene.landscape, child_key(scene.seed), engine, bool(progress))
+        return _run_on(scene, scene.landscape, child_key(scene.seed), engine, bool(progress), options)
     datasets = []
     with progress_bar(scene.realizations, "realizations", bool(progress) and scene.realizations > 1,
                       unit="landscape") as bar:
         for r in range(scene.realizations):
             ls = scene.landscape.build(_realization_seed(scene.seed, r))
-            datasets.append(_run_on(scene, ls, child_key(scene.seed, 1, r), engine, bool(progress)))
+            datasets.append(_run_on(scene, ls, child_key(scene.seed, 1, r), engine, bool(progress), options))
             bar.update()
     return combine_realizations(datasets)
 
@@ -254,6 +301,6 @@ def _realization_seed(seed: np.random.SeedSequence, r: int) -> np.random.SeedSeq
     return np.random.SeedSequence(seed.entropy, spawn_key=tuple(seed.spawn_key) + (0, r))
 
 
-def _run_on(scene, ls, key, engine, progress):
-    data, sample_steps, attrs = ENGINES[engine](scene, ls, key, progress)
+def _run_on(scene, ls, key, engine, progress, options=None):
+    data, sample_steps, attrs = ENGINES[engine](scene, ls, key, progress, **(options or {}))
     return build_dataset(scene, ls, engine=engine, sample_steps=sample_steps, data=data, extra_attrs=attrs)

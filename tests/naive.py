@@ -192,3 +192,41 @@ def rejection_free_trajectories(energy, boundary, temperature, steps_per_tap, ta
                 wait = None
             out[tap, w] = u
     return out
+
+
+def rg_decimation(energy, boundary):
+    """The Fisher-Le Doussal-Monthus decimation by brute force: find the smallest
+    barrier by scanning every bond, remove its two extrema, repeat.
+
+    Returns the list of (Gamma, removed minimum, removed maximum, joined minimum,
+    signed displacement) in order.
+    """
+    n = len(energy)
+    periodic = boundary == "periodic"
+
+    def neighbours(x):
+        if periodic:
+            return energy[(x - 1) % n], energy[(x + 1) % n]
+        return (energy[x - 1] if x > 0 else math.inf), (energy[x + 1] if x < n - 1 else math.inf)
+
+    sites = [x for x in range(n) if (energy[x] < min(neighbours(x))) or (energy[x] > max(neighbours(x)))]
+    order = list(range(len(sites)))  # each extremum's index in the original sequence (for ties)
+    stop = 2 if periodic else 1
+    out = []
+    while len(sites) > stop:
+        m = len(sites)
+        bonds = [(abs(energy[sites[(j + 1) % m]] - energy[sites[j]]), order[j], j)
+                 for j in range(m if periodic else m - 1)]
+        gamma, _, j = min(bonds)
+        a, b = j, (j + 1) % m
+        if energy[sites[a]] < energy[sites[b]]:
+            low, high, dest, right = a, b, (b + 1) % m, True
+        else:
+            low, high, dest, right = b, a, (a - 1) % m, False
+        src, dst = sites[low], sites[dest]
+        shift = ((dst - src) % n if right else -((src - dst) % n)) if periodic else dst - src
+        out.append((gamma, src, sites[high], dst, shift))
+        for k in sorted((a, b), reverse=True):
+            del sites[k]
+            del order[k]
+    return out

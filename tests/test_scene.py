@@ -78,7 +78,7 @@ def test_scene_too_big_for_memory_says_how_much():
 
 
 def test_unknown_engine_lists_valid_ones():
-    with pytest.raises(ValueError, match="engine must be one of 'metropolis', 'rejection_free', got 'gpu'"):
+    with pytest.raises(ValueError, match="engine must be one of 'metropolis', 'rejection_free', 'rg', got 'gpu'"):
         montecarlo.run(scene(), engine="gpu")
     with pytest.raises(TypeError, match="scene must be a montecarlo.Scene"):
         montecarlo.run({"walkers": 3})

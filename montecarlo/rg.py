@@ -1,0 +1,114 @@
+"""The real-space renormalisation group of Sinai landscapes (Fisher, Le Doussal,
+Monthus, PRL 80, 3539 (1998); PRE 59, 4795 (1999)).
+
+At scale Gamma every barrier smaller than Gamma has been crossed: a walker sits
+at the bottom of the Gamma-valley holding its start, and at temperature T after
+t steps the scale is Gamma = T ln(t / t0). The decimation is computed once per
+landscape (O(L log L)), after which the valley of every walker at every scale
+costs a union-find lookup, so compaction curves reach astronomically many taps.
+
+It is asymptotic: exact as Gamma >> step, T (for Gamma of a few step sizes the
+thermal packet still spreads over several minima). ``t0`` absorbs the
+microscopic time scale; ``DEFAULT_LOG_T0 = 4.0`` (t0 = e^4 ≈ 55 steps) is the
+shift with which Metropolis at T = step = 1 matches the RG best (REFERENCE.md
+section 1, measured); give ``t0`` for other temperatures and step sizes.
+Landscapes with equal neighbouring energies are refused (their extrema are
+not defined).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from landscape import Landscape
+
+from . import _kernels
+
+__all__ = ["Decimation", "decimate", "descend_sites", "valley_bottoms", "extrema_at", "DEFAULT_LOG_T0", "scale"]
+
+#: ln t0 of Gamma = T ln(t / t0): Metropolis at T = step = 1 matches the RG with Gamma = T ln t - 4.0.
+DEFAULT_LOG_T0 = 4.0
+
+
+@dataclass(frozen=True)
+class Decimation:
+    """The whole RG flow of one landscape: the initial extrema and, in order of
+    increasing barrier ``gamma``, each removed minimum and maximum, the minimum the
+    removed one joins and the signed displacement to it [sites]."""
+
+    n_sites: int
+    extrema: np.ndarray
+    gamma: np.ndarray
+    removed_min: np.ndarray
+    removed_max: np.ndarray
+    into: np.ndarray
+    shift: np.ndarray
+
+
+def _check(landscape: Landscape):
+    if not isinstance(landscape, Landscape):
+        raise TypeError(f"landscape must be a landscape.Landscape, got {type(landscape).__name__}")
+    v = landscape.energy
+    steps = np.diff(np.append(v, v[0])) if landscape.boundary == "periodic" else np.diff(v)
+    flat = np.flatnonzero(steps == 0)
+    if flat.size:
+        raise ValueError(f"the RG needs no equal neighbouring energies; sites {flat[0]} and "
+                         f"{(flat[0] + 1) % v.size} have energy {v[flat[0]]}")
+
+
+def decimate(landscape: Landscape) -> Decimation:
+    """Run the decimation of ``landscape`` to the end (one minimum left).
+
+    >>> import landscape
+    >>> d = decimate(landscape.sinai(10_000, seed=1))
+    >>> bool(np.all(np.diff(d.gamma) >= 0))
+    True
+    """
+    _check(landscape)
+    periodic = landscape.boundary == "periodic"
+    ext = _kernels.rg_extrema(landscape.energy, periodic)
+    gamma, rmin, rmax, into, shift = _kernels.rg_decimate(landscape.energy, ext, periodic)
+    return Decimation(landscape.n_sites, ext, gamma, rmin, rmax, into, shift)
+
+
+def extrema_at(decimation: Decimation, gamma: float) -> np.ndarray:
+    """Sites of the extrema that survive at scale ``gamma`` (the Gamma-extrema), sorted."""
+    gone = decimation.gamma < gamma
+    removed = np.concatenate([decimation.removed_min[gone], decimation.removed_max[gone]])
+    return np.setdiff1d(decimation.extrema, removed)
+
+
+def valley_bottoms(decimation: Decimation, basins, gammas) -> np.ndarray:
+    """Unwrapped bottom positions, shape (len(gammas), len(basins)), of the Gamma-valleys
+    holding the minima ``basins`` (unwrapped positions of local minima) at each scale
+    in ``gammas`` (increasing)."""
+    basins = np.asarray(basins, dtype=np.int64)
+    gammas = np.asarray(gammas, dtype=np.float64)
+    out = np.empty((gammas.size, basins.size), dtype=np.int64)
+    _kernels.rg_bottoms(decimation.n_sites, decimation.gamma, decimation.removed_min, decimation.into,
+                        decimation.shift, basins, gammas, out)
+    return out
+
+
+def scale(temperature: float, steps, log_t0: float = DEFAULT_LOG_T0) -> np.ndarray:
+    """Gamma = T (ln t - ln t0) for step counts ``steps`` (0 where t <= t0)."""
+    t = np.asarray(steps, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        g = temperature * (np.log(t) - log_t0)
+    return np.where(t > 0, np.maximum(g, 0.0), 0.0)
+
+
+def descend_sites(landscape: Landscape, sites, seed=0) -> np.ndarray:
+    """The local minimum each site reaches by zero-temperature descent (unwrapped);
+    a site on a local maximum goes left or right by a draw from ``seed``."""
+    from landscape.seeding import as_seed_sequence, child_key
+
+    positions = np.array(sites, dtype=np.int64)
+    state = np.empty((positions.size, 4), dtype=np.uint64)
+    _kernels.seed_walkers(child_key(as_seed_sequence(seed)), 0, state)
+    winding = np.zeros(positions.size, dtype=np.int64)
+    _kernels.descend_walkers(positions, winding, state, landscape.energy, landscape.boundary == "periodic")
+    return positions + winding * landscape.n_sites
