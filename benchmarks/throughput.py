@@ -1,8 +1,9 @@
-"""Walker-steps per second: the Metropolis engine against vectorised numpy.
+"""Walker-steps per second: the sampling engines against vectorised numpy.
 
 Scene: 1e4 walkers on a Sinai landscape of 2**20 sites (reflecting), T = 1,
 20000 steps (numpy: 1000), uniform start. The engine is timed through ``montecarlo.run``
-(table building, seeding and result included) on 1 and 2 numba threads; two
+(table building, seeding and result included) on 1 and 2 numba threads, and
+rejection_free on 2 (at T = 1 most proposals are accepted, its worst case); two
 numpy versions of the same chain are timed in the same rounds:
 
 - "numpy, direct": what a user writes first: per step, draw directions and
@@ -63,9 +64,9 @@ def numpy_tabulated(energy, steps, rng):
     return x
 
 
-def engine(scene, threads):
+def engine(scene, threads, name="metropolis"):
     numba.set_num_threads(threads)
-    montecarlo.run(scene, progress=False)
+    montecarlo.run(scene, engine=name, progress=False)
 
 
 COMPILE_SNIPPET = """
@@ -103,9 +104,11 @@ def main():
                              protocol=montecarlo.Tapping(temperature=TEMPERATURE, taps=STEPS),
                              samples=[0, STEPS], seed=1)
     engine(scene, 1)  # compile outside the timing
+    engine(scene, 1, "rejection_free")
     methods = {
         "montecarlo metropolis, 1 thread": lambda: engine(scene, 1),
         "montecarlo metropolis, 2 threads": lambda: engine(scene, 2),
+        "montecarlo rejection_free, 2 threads": lambda: engine(scene, 2, "rejection_free"),
         "numpy, direct": lambda: numpy_direct(ls.energy, STEPS // 20, np.random.default_rng(1)),
         "numpy, tabulated": lambda: numpy_tabulated(ls.energy, STEPS // 20, np.random.default_rng(1)),
     }
