@@ -141,6 +141,9 @@ class Scene:
         object.__setattr__(self, "walkers", walkers)
         if not hasattr(self.protocol, "stages"):
             raise TypeError(f"protocol must be a protocol object such as Tapping, got {type(self.protocol).__name__}")
+        total_steps = sum(s.taps * s.steps_per_tap for s in self.protocol.stages())
+        if total_steps > np.iinfo(np.int64).max:
+            raise ValueError(f"protocol: the total number of steps must fit in 64 bits (<= 9.2e18), got {total_steps:.3g}")
         object.__setattr__(self, "start", self._check_start(self.start, walkers))
         object.__setattr__(self, "observables", self._check_observables(self.observables))
         if isinstance(self.landscape, Landscape) and self.landscape.is_flat and "density" in self.observables:

@@ -77,6 +77,12 @@ def test_scene_too_big_for_memory_says_how_much():
               samples=10**5)
 
 
+def test_total_steps_must_fit_in_64_bits():
+    with pytest.raises(ValueError, match="total number of steps must fit in 64 bits"):
+        scene(protocol=Tapping(temperature=1.0, taps=10**18, steps_per_tap=10))
+    assert scene(protocol=Tapping(temperature=1.0, taps=10**18, steps_per_tap=9)).sample_taps[-1] == 10**18
+
+
 def test_unknown_engine_lists_valid_ones():
     with pytest.raises(ValueError, match="engine must be one of 'metropolis', 'rejection_free', 'rg', got 'gpu'"):
         montecarlo.run(scene(), engine="gpu")
