@@ -124,7 +124,7 @@ def main():
     (cold_import, cold_run), (warm_import, warm_run) = compile_times()
 
     lines = [
-        f"Metropolis throughput: {WALKERS:,} walkers, Sinai landscape of 2^20 sites, T = {TEMPERATURE:g}, "
+        f"Sampling-engine throughput: {WALKERS:,} walkers, Sinai landscape of 2^20 sites, T = {TEMPERATURE:g}, "
         f"median of {args.rounds} alternating rounds ({os.cpu_count()} cores, numba {numba.__version__}, "
         f"numpy {np.__version__}).",
         "",
