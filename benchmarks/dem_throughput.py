@@ -4,6 +4,7 @@ N = 2197 (13^3) spheres of the seed's material at the default step:
   - phi = 0.70: dense, jammed (compressed from a random start, relaxed with a
     strong drag, then run with the seed's material at fixed box);
   - phi = 0.30: a gas (random start with random velocities of 1 m/s).
+Each figure is the best of 3 runs (the 2 cores are shared with other work).
 The neighbour-search share is (number of Verlet-list rebuilds during the run)
 x (time of one rebuild from cell lists, timed separately on the same state).
 Also reports the wall time recorded in the shipped reference history.
@@ -37,15 +38,20 @@ def states(n):
     return {"0.70": dense, "0.30": gas}
 
 
-def bench(p, threads, steps):
+def bench(p, threads, steps, repeats=3):
+    """Best of ``repeats`` runs of ``steps`` steps from the same state (the machine
+    is shared: the best run is the least disturbed one)."""
     numba.set_num_threads(threads)
-    sim = Simulation(p)
-    sim.advance(200)  # warm-up (and compilation on the first call)
-    r0 = sim.n_rebuilds
-    t = time.perf_counter()
-    sim.advance(steps)
-    wall = time.perf_counter() - t
-    nreb = sim.n_rebuilds - r0
+    Simulation(p).advance(200)  # warm-up (and compilation on the first call)
+    wall = np.inf
+    for _ in range(repeats):
+        sim = Simulation(p)
+        r0 = sim.n_rebuilds
+        t = time.perf_counter()
+        sim.advance(steps)
+        w = time.perf_counter() - t
+        if w < wall:
+            wall, nreb = w, sim.n_rebuilds - r0
     reps = 20
     t = time.perf_counter()
     for _ in range(reps):
@@ -73,7 +79,8 @@ def main():
             rows.append((phi, th, r, r["pps"] / base[phi]))
     lines = [f"DEM throughput, N = {args.n}, default step "
              f"({dem_link.Material().default_time_step():.3g} s), {args.steps} steps, "
-             f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} cores visible", "",
+             f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} cores visible, "
+             f"best of 3", "",
              "| phi | threads | particle-steps/s | per thread | speed-up | list pairs/particle "
              "| contacts/particle | rebuilds | neighbour search |",
              "|---|---|---|---|---|---|---|---|---|"]
