@@ -12,7 +12,7 @@ from .material import SAFETY_FACTOR, Material
 from .packing import Packing, normalize_seed, random_packing
 from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain
 from .simulation import BlowUpError, RunResult, Simulation, prepare, resume, run
-from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law,
+from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law, shear_jamming_series,
                       fit_stretched_exponential, jamming_points, shear_jamming_strain,
                       shear_law, stretched_exponential)
 from .reference import load_reference, save_reference
@@ -23,5 +23,6 @@ __all__ = [
     "Simulation", "run", "resume", "prepare", "RunResult", "BlowUpError",
     "P_STAR_THRESHOLD", "jamming_points", "shear_jamming_strain", "cyclic_history",
     "fit_stretched_exponential", "fit_shear_law", "stretched_exponential", "shear_law",
+    "shear_jamming_series",
     "load_reference", "save_reference",
 ]

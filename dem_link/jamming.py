@@ -301,3 +301,49 @@ def fit_shear_law(phi, eps_sj, *, phi_j0: float, fixed: dict | None = None) -> x
                       "eps_SJ(phi) = eps_0 [ln((phi_J0 - phi_SJ)/(phi - phi_SJ))]^(1/alpha)")
     ds.attrs["phi_j0"] = phi_j0
     return ds
+
+
+def shear_jamming_series(packing: Packing, *, phi, strain_rate: float, max_strain: float,
+                         compress_rate: float = 1000.0, relax_steps: int = 20000,
+                         sample_every: int = 200, threshold: float = P_STAR_THRESHOLD,
+                         progress: bool = False) -> xr.Dataset:
+    """Shear-jamming strain of ``packing`` brought to each volume fraction in ``phi``.
+
+    For every phi (below the packing's jamming point): isotropic compression
+    from the packing at ``compress_rate`` [1/s] to phi, ``relax_steps`` steps at
+    fixed box, then volume-conserving shear :class:`DeviatoricShear` at
+    ``strain_rate`` [1/s] up to ``max_strain``; the shear-jamming strain is
+    where p* first rises above ``threshold`` (:func:`shear_jamming_strain`).
+
+    Returns:
+        Dataset over ``phi`` with ``eps_sj`` (NaN: not jammed by max_strain),
+        ``p_star_end`` and ``coordination_end`` (at the end of the shear).
+    """
+    from .protocols import DeviatoricShear
+    from .simulation import prepare
+
+    phis = np.atleast_1d(np.asarray(phi, dtype=float))
+    eps, p_end, c_end = [], [], []
+    for ph in phis:
+        q = prepare(packing, phi=float(ph), strain_rate=compress_rate, relax_steps=relax_steps)
+        tr = run(q, DeviatoricShear(strain_rate=strain_rate, max_strain=max_strain),
+                 sample_every=sample_every, progress=progress).trace
+        eps.append(shear_jamming_strain(tr, threshold=threshold))
+        p_end.append(float(tr["p_star"][-1]))
+        c_end.append(float(tr["coordination"][-1]))
+    return xr.Dataset(
+        {"eps_sj": ("phi", np.array(eps), {"units": "1", "long_name":
+                                           "deviatoric strain at which p* exceeds the threshold"}),
+         "p_star_end": ("phi", np.array(p_end), {"units": "1", "long_name":
+                                                 "p* at the end of the shear"}),
+         "coordination_end": ("phi", np.array(c_end), {"units": "1", "long_name":
+                                                       "C* at the end of the shear"})},
+        coords={"phi": ("phi", phis, {"units": "1", "long_name": "volume fraction"})},
+        attrs={"title": "DEM shear-jamming strains", "software": "mesocompaction.dem_link",
+               "function": "dem_link.shear_jamming_series", "version": package_version(),
+               "seed": packing.seed, "threshold": threshold,
+               "parameters": json.dumps({"strain_rate": strain_rate, "max_strain": max_strain,
+                                         "compress_rate": compress_rate,
+                                         "relax_steps": relax_steps,
+                                         "material": packing.material.to_dict(),
+                                         "n": packing.n})})

@@ -57,3 +57,30 @@ def test_higher_amplitude_gives_higher_phi_j(histories):
     hi = hist["phi_J"].sel(phi_max=0.85)
     lo = hist["phi_J"].sel(phi_max=0.68)
     assert np.all(hi.values > lo.values)
+
+
+@pytest.fixture(scope="module")
+def sheared():
+    from dem_link import CyclicCompression, jamming_points, run, shear_jamming_series
+    p = prepare(random_packing(n=400, phi=0.3, seed=5), phi=0.60)
+    res = run(p, CyclicCompression(phi_min=0.64, phi_max=0.85, cycles=2, strain_rate=1000.0,
+                                   unload_strain_rate=250.0), sample_every=200)
+    phi_j0 = float(jamming_points(res.trace)["phi_J"][-1])
+    phis = phi_j0 - np.array([0.022, 0.015, 0.009, 0.004])
+    return phi_j0, shear_jamming_series(res.packing, phi=phis, strain_rate=500.0,
+                                        max_strain=0.4)
+
+
+@pytest.mark.slow
+def test_shear_jamming(sheared):
+    from dem_link import fit_shear_law
+    phi_j0, ser = sheared
+    eps = ser["eps_sj"].values
+    # REFERENCE.md 3 [seed]: shear jams an unjammed packing (phi < phi_J) at a finite
+    # strain, the sooner the closer phi is to phi_J (measured 0.145 ... 0.021)
+    assert np.all(np.isfinite(eps)) and np.all(eps > 0) and np.all(eps < 0.4)
+    assert np.all(np.diff(eps) < 0)
+    fit = fit_shear_law(ser["phi"].values, eps, phi_j0=phi_j0, fixed={"alpha": 1.37})
+    val, err = fit["value"].values, fit["stderr"].values
+    assert np.all(np.isfinite(val)) and np.all(err[:2] > 0)
+    assert val[0] < ser["phi"].values.min()  # phi_SJ below every sheared phi
