@@ -220,10 +220,17 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
     ``2 max|non-affine displacement| + max(0, 1 - min_a L_a/L_a,ref) * rc_max``
     exceeds ``skin``, ``rc_max = 2 r_max + skin``.
 
+    Per step there are two parallel regions: (merge of the chunk buffers into
+    ``force``, closing half kick of the previous step,) half kick and drift;
+    then the pair forces into the buffers. The arithmetic is the same as
+    separate passes, so the grouping of steps into calls does not change any
+    bit.
+
     Returns ``(nbr, status, steps_done, n_rebuilds)``.
     """
     n = pos.shape[0]
     nch = bounds.shape[0] - 1
+    nb = fbuf.shape[0]
     h = 0.5 * dt
     newbox = scratch[0:3]
     dmax = scratch[3:3 + nch]
@@ -234,7 +241,6 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
     for s in range(nsteps):
         for a in range(3):
             newbox[a] = box[a] * grow[a]
-        # kick (and, after the first step, the closing kick of the last step) + drift
         for c in prange(nch):
             dm = 0.0
             vm = 0.0
@@ -243,11 +249,19 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
                 d2 = 0.0
                 v2 = 0.0
                 for a in range(3):
-                    fa = force[i, a] * im
                     if s > 0:
+                        # merge the previous step's pair forces, add the drag
+                        acc = 0.0
+                        for b in range(nb):
+                            acc += fbuf[b, i, a]
+                            fbuf[b, i, a] = 0.0
+                        fi = acc - gamb * vpred[i, a]
+                        force[i, a] = fi
+                        fa = fi * im
                         vh = vel[i, a] + h * fa
                         vh = vh + h * fa
                     else:
+                        fa = force[i, a] * im
                         vh = vel[i, a] + h * fa
                     vel[i, a] = vh
                     vpred[i, a] = vh + h * fa
@@ -275,36 +289,41 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
         for a in range(3):
             box[a] = newbox[a]
         bad = False
-        dm = 0.0
+        dtot = 0.0
         for c in range(nch):
             if not (vmax[c] <= v2_max):
                 bad = True
-            dm = max(dm, dmax[c])
+            dtot = max(dtot, dmax[c])
         if bad:
             status = 1
             break
         lam = 1.0
         for a in range(3):
             lam = min(lam, box[a] / ref_box[a])
-        if 2.0 * np.sqrt(dm) + (1.0 - lam) * rc_max > skin:
+        if 2.0 * np.sqrt(dtot) + (1.0 - lam) * rc_max > skin:
             if min(box[0], min(box[1], box[2])) < 2.0 * rc_max:
                 status = 2
                 break
             nbr = build_neighbours(pos, radius, box, skin, rc_max, nbr, nn)
             n_rebuilds += 1
-            for i in range(n):
+            for i in prange(n):
                 for a in range(3):
                     ref_s[i, a] = pos[i, a] / box[a]
             for a in range(3):
                 ref_box[a] = box[a]
         pair_forces(pos, vpred, radius, box, rates, k, gam, nbr, nn, bounds, fbuf)
-        merge_forces(fbuf, vpred, gamb, force)
         steps_done = s + 1
     if steps_done > 0 and status == 0:
         for i in prange(n):
             im = inv_mass[i]
             for a in range(3):
-                vel[i, a] = vel[i, a] + h * force[i, a] * im
+                acc = 0.0
+                for b in range(nb):
+                    acc += fbuf[b, i, a]
+                    fbuf[b, i, a] = 0.0
+                fi = acc - gamb * vpred[i, a]
+                force[i, a] = fi
+                vel[i, a] = vel[i, a] + h * fi * im
     return nbr, status, steps_done, n_rebuilds
 
 
