@@ -16,6 +16,7 @@ Writes the markdown table to benchmarks/dem_throughput.md as well.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -69,6 +70,7 @@ def main():
     ap.add_argument("--steps", type=int, default=4000)
     args = ap.parse_args()
     st = states(args.n)
+    load0 = os.getloadavg()[0]
     maxt = min(2, numba.config.NUMBA_NUM_THREADS)
     rows = []
     base = {}
@@ -80,7 +82,9 @@ def main():
     lines = [f"DEM throughput, N = {args.n}, default step "
              f"({dem_link.Material().default_time_step():.3g} s), {args.steps} steps, "
              f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} cores visible, "
-             f"best of 3", "",
+             f"best of 3; 1-min load average {load0:.2f} before and "
+             f"{os.getloadavg()[0]:.2f} after (2 cores shared with other work: with "
+             f"a load above 1 the 2-thread figures collapse)", "",
              "| phi | threads | particle-steps/s | per thread | speed-up | list pairs/particle "
              "| contacts/particle | rebuilds | neighbour search |",
              "|---|---|---|---|---|---|---|---|---|"]
