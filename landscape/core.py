@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,6 +17,13 @@ __all__ = ["Landscape", "BOUNDARIES", "ENERGY_UNITS"]
 BOUNDARIES = ("reflecting", "periodic")
 #: Landscape energies (and temperatures, T = tap amplitude) are in one unit, written so.
 ENERGY_UNITS = "epsilon"
+
+
+def _power_of_two_above(x: float) -> float:
+    """The smallest power of two >= x (1 for x = 0), capped at 2**1023."""
+    if x == 0.0:
+        return 1.0
+    return math.ldexp(1.0, min(math.frexp(x)[1], 1023))
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -53,9 +61,12 @@ class Landscape:
         check_choice("boundary", self.boundary, BOUNDARIES)
         if self.recipe is not None and not isinstance(self.recipe, dict):
             raise TypeError(f"recipe must be a dict or None, got {type(self.recipe).__name__}")
-        # Statistics are computed once: the energy is immutable.
+        # Statistics are computed once (the energy is immutable), on energies scaled by a
+        # power of two (exact), so sums of values near the float range never overflow.
+        scale = _power_of_two_above(float(np.max(np.abs(energy))))
+        object.__setattr__(self, "_scale", scale)
         object.__setattr__(self, "_v_min", float(energy.min()))
-        object.__setattr__(self, "_v_mean", float(energy.mean()))
+        object.__setattr__(self, "_v_mean", float(np.mean(energy / scale)) * scale)
 
     def __repr__(self):
         return (
@@ -79,6 +90,12 @@ class Landscape:
         return self._v_mean
 
     @property
+    def energy_scale(self) -> float:
+        """A power of two of the size of the largest |energy| [epsilon]: dividing by it is
+        exact and keeps every energy within [-2, 2], so sums and differences never overflow."""
+        return self._scale
+
+    @property
     def is_flat(self) -> bool:
         """True when every site has the same energy (the density is then undefined)."""
         return self._v_mean == self._v_min
@@ -92,7 +109,10 @@ class Landscape:
         """
         if self.is_flat:
             raise ValueError("density is undefined on a flat landscape (v_mean == v_min)")
-        nu = 1.0 - (energy - self._v_min) / (self._v_mean - self._v_min)
+        # nu = (v_mean - E) / (v_mean - v_min), in units of a power of two >= |V| so the
+        # differences cannot overflow however large the energies are.
+        s = self._scale
+        nu = (self._v_mean / s - energy / s) / (self._v_mean / s - self._v_min / s)
         if isinstance(nu, xr.DataArray):
             nu.attrs = {"units": "1", "long_name": "packing density nu"}
         return nu

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import math
 
 import numpy as np
 import xarray as xr
@@ -24,6 +23,7 @@ log = logging.getLogger(__name__)
 #: Walker-steps per kernel call: about 0.1 s of work, so progress moves and an
 #: interrupt is answered between calls. Splitting never changes the result.
 _CHUNK_WALKER_STEPS = 2 * 10**7
+_MAX_CALLS = 1000
 
 
 def _segments(scene: Scene):
@@ -74,14 +74,6 @@ def _initial_state(scene: Scene, key):
     else:
         positions[:] = scene.start
     return positions, state
-
-
-def _energy_scale(energy: np.ndarray) -> float:
-    """A power of two >= max|V| / 2, so scaled energies stay O(1) and exact."""
-    biggest = float(np.max(np.abs(energy)))
-    if biggest == 0.0:
-        return 1.0
-    return math.ldexp(1.0, math.frexp(biggest)[1] - 1)
 
 
 class _MetropolisStepper:
@@ -146,6 +138,22 @@ def _position_observables(scene, start, unwrapped) -> dict:
     return data
 
 
+def _energy_observables(scene, ls, mean, var) -> dict:
+    """Energy and density statistics from the walkers' mean and variance of energy in
+    units of ``ls.energy_scale`` (so nothing overflows on the way; an energy variance
+    beyond the float range is reported as inf, the density's stays finite)."""
+    s = ls.energy_scale
+    data = {}
+    if "energy" in scene.observables:
+        with np.errstate(over="ignore"):
+            data["energy"] = (("tap",), mean * s)
+            data["energy_var"] = (("tap",), var * s * s)
+    if "density" in scene.observables:
+        data["density"] = (("tap",), ls.density(mean * s))
+        data["density_var"] = (("tap",), var / ((ls.v_mean - ls.v_min) / s) ** 2)
+    return data
+
+
 def _run_sampler(stepper_class, name):
     def run_engine(scene: Scene, ls, key, progress: bool):
         periodic = ls.boundary == "periodic"
@@ -155,7 +163,7 @@ def _run_sampler(stepper_class, name):
         m2_acc = np.zeros((n_blocks, n_samples))
         keep_positions = any(o in scene.observables for o in _POSITION_OBSERVABLES)
         positions_out = np.empty((n_samples if keep_positions else 0, scene.walkers), dtype=np.int64)
-        scale = _energy_scale(ls.energy)
+        scale = ls.energy_scale
         positions, state = _initial_state(scene, key)
         start = positions.copy()
         winding = np.zeros(scene.walkers, dtype=np.int64)
@@ -165,7 +173,10 @@ def _run_sampler(stepper_class, name):
         with progress_bar(total, name, progress) as bar:
             for stage, taps, record in plan:
                 stepper.stage(ls, stage.temperature, periodic)
-                max_taps = max(1, _CHUNK_WALKER_STEPS // (scene.walkers * stage.steps_per_tap))
+                # about 0.1 s of stepping per call, and never more than _MAX_CALLS calls per
+                # stage (rejection-free runs of 1e12 steps cost far less than their steps)
+                max_taps = max(1, _CHUNK_WALKER_STEPS // (scene.walkers * stage.steps_per_tap),
+                               -(-stage.taps // _MAX_CALLS))
                 for n, r in zip(*_chunked(taps, record, max_taps)):
                     stepper.advance((positions, winding, state), periodic, np.array([n], dtype=np.int64),
                                     np.array([r], dtype=np.int64), stage, ls, 1.0 / scale,
@@ -173,15 +184,7 @@ def _run_sampler(stepper_class, name):
                     bar.update(n * stage.steps_per_tap * scene.walkers)
         counts = np.full(n_blocks, _kernels.BLOCK)
         counts[-1] = scene.walkers - _kernels.BLOCK * (n_blocks - 1)
-        mean, var = merge_blocks(mean_acc, m2_acc, counts)
-        mean, var = mean * scale, var * scale * scale
-        data = {}
-        if "energy" in scene.observables:
-            data["energy"] = (("tap",), mean)
-            data["energy_var"] = (("tap",), var)
-        if "density" in scene.observables:
-            data["density"] = (("tap",), ls.density(mean))
-            data["density_var"] = (("tap",), var / (ls.v_mean - ls.v_min) ** 2)
+        data = _energy_observables(scene, ls, *merge_blocks(mean_acc, m2_acc, counts))
         if keep_positions:
             data.update(_position_observables(scene, start, positions_out))
         return data, sample_steps, {}
@@ -208,15 +211,8 @@ def _run_rg(scene: Scene, ls, key, progress: bool, log_t0: float):
     unwrapped = rg.valley_bottoms(decimation, basins, gammas)
     if scene.sample_taps[0] == 0:
         unwrapped[0] = start  # tap 0 is the initial state itself
-    energy = ls.energy[unwrapped % ls.n_sites]
-    mean, var = energy.mean(axis=1), energy.var(axis=1)
-    data = {}
-    if "energy" in scene.observables:
-        data["energy"] = (("tap",), mean)
-        data["energy_var"] = (("tap",), var)
-    if "density" in scene.observables:
-        data["density"] = (("tap",), ls.density(mean))
-        data["density_var"] = (("tap",), var / (ls.v_mean - ls.v_min) ** 2)
+    scaled = ls.energy[unwrapped % ls.n_sites] / ls.energy_scale
+    data = _energy_observables(scene, ls, scaled.mean(axis=1), scaled.var(axis=1))
     if any(o in scene.observables for o in _POSITION_OBSERVABLES):
         data.update(_position_observables(scene, start, unwrapped))
     return data, sample_steps, {"rg_log_t0": log_t0}
