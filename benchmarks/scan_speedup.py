@@ -1,7 +1,7 @@
 """Scan speed-up: 2 local worker processes against a serial scan, side by side.
 
-Scene: a Sinai landscape of 1e4 sites, 4000 walkers, 4e4 taps, scanned over
-four temperatures (6.4e8 walker-steps). Methods, alternating in rounds (this
+Scene: a Sinai landscape of 1e4 sites, 4000 walkers, 4e5 taps, scanned over
+four temperatures (6.4e9 walker-steps). Methods, alternating in rounds (this
 machine is shared and noisy), median wall time of each:
 
 - serial, 1 numba thread: one point after another in this process;
@@ -33,7 +33,7 @@ def main():
     parser.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = parser.parse_args()
     scene = montecarlo.Scene(landscape=landscape.sinai(10_000, seed=1), walkers=4000,
-                             protocol=montecarlo.Tapping(temperature=1.0, taps=40_000), samples=30, seed=2)
+                             protocol=montecarlo.Tapping(temperature=1.0, taps=400_000), samples=30, seed=2)
     montecarlo.scan(scene, workers=1, progress=False, temperature=[1.0])  # compile and fill the cache
 
     def serial(threads):
@@ -60,7 +60,7 @@ def main():
     median = {name: statistics.median(t) for name, t in times.items()}
     base = median["serial, 1 numba thread"]
     lines = [
-        f"Scan of 4 temperatures (4000 walkers, 4e4 taps each, 1e4 sites), median of {args.rounds} "
+        f"Scan of 4 temperatures (4000 walkers, 4e5 taps each, 1e4 sites), median of {args.rounds} "
         f"alternating rounds; results identical across methods: {same}.",
         "",
         "| method | wall time | speed-up vs serial, 1 thread |",
