@@ -49,6 +49,23 @@ def _min_image(d, length, half):
     return d
 
 
+@njit(cache=True, inline="always")
+def _list_if_near(nbr, cap, cnt, i, j, xi, yi, zi, ri, pos, radius, box, hx, hy, hz, skin):
+    """Append j to i's Verlet list if it is a kept pair within contact + skin; the
+    new count (it keeps counting past the capacity, so the caller can grow it)."""
+    if j == i or not _keep(i, j):
+        return cnt
+    dx = _min_image(pos[j, 0] - xi, box[0], hx)
+    dy = _min_image(pos[j, 1] - yi, box[1], hy)
+    dz = _min_image(pos[j, 2] - zi, box[2], hz)
+    rc = ri + radius[j] + skin
+    if dx * dx + dy * dy + dz * dz < rc * rc:
+        if cnt < cap:
+            nbr[i, cnt] = j
+        cnt += 1
+    return cnt
+
+
 @njit(parallel=True, cache=True)
 def build_neighbours(pos, radius, box, skin, rc_max, nbr, nn):
     """Half Verlet list from cell lists (all pairs when fewer than 3 cells a side).
@@ -88,16 +105,7 @@ def build_neighbours(pos, radius, box, skin, rc_max, nbr, nn):
             cnt = 0
             if brute:
                 for j in range(n):
-                    if j == i or not _keep(i, j):
-                        continue
-                    dx = _min_image(pos[j, 0] - xi, box[0], hx)
-                    dy = _min_image(pos[j, 1] - yi, box[1], hy)
-                    dz = _min_image(pos[j, 2] - zi, box[2], hz)
-                    rc = ri + radius[j] + skin
-                    if dx * dx + dy * dy + dz * dz < rc * rc:
-                        if cnt < cap:
-                            nbr[i, cnt] = j
-                        cnt += 1
+                    cnt = _list_if_near(nbr, cap, cnt, i, j, xi, yi, zi, ri, pos, radius, box, hx, hy, hz, skin)
             else:
                 c = cell_of[i]
                 cz0 = c % ncz
@@ -111,17 +119,8 @@ def build_neighbours(pos, radius, box, skin, rc_max, nbr, nn):
                             cz = (cz0 + oz) % ncz
                             cc = (cx * ncy + cy) * ncz + cz
                             for m in range(start[cc], start[cc + 1]):
-                                j = members[m]
-                                if j == i or not _keep(i, j):
-                                    continue
-                                dx = _min_image(pos[j, 0] - xi, box[0], hx)
-                                dy = _min_image(pos[j, 1] - yi, box[1], hy)
-                                dz = _min_image(pos[j, 2] - zi, box[2], hz)
-                                rc = ri + radius[j] + skin
-                                if dx * dx + dy * dy + dz * dz < rc * rc:
-                                    if cnt < cap:
-                                        nbr[i, cnt] = j
-                                    cnt += 1
+                                cnt = _list_if_near(nbr, cap, cnt, i, members[m], xi, yi, zi, ri, pos, radius, box,
+                                                    hx, hy, hz, skin)
             nn[i] = cnt
         mx = 0
         for i in range(n):
