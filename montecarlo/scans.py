@@ -16,7 +16,10 @@ import json
 import logging
 import multiprocessing
 import os
+import sys
+import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +65,17 @@ def _point_scene(scene, point: dict):
 def _compute_point(scene, point: dict, engine: str) -> xr.Dataset:
     """One grid point (runs in a worker process or on a Dask worker)."""
     return run(_point_scene(scene, point), engine=engine, progress=False)
+
+
+def _main_importable() -> bool:
+    """Whether spawned workers can import the main module (Jupyter and guarded scripts
+    can; code read from stdin or ``-c`` cannot, and then the scan runs in-process)."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is None or os.path.isfile(path):
+        return True
+    log.warning("scan: the main module (%s) cannot be imported by worker processes; running in-process", path)
+    return False
 
 
 def _init_worker(threads: int):
@@ -197,22 +211,34 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
             for future in dask_completed(futures):
                 finished(futures[future], future.result())
                 bar.update()
-        elif workers == 1 or len(todo) <= 1:
+        elif workers == 1 or len(todo) <= 1 or not _main_importable():
             for i in todo:
                 finished(i, _compute_point(scene, points[i], engine))
                 bar.update()
         else:
             context = multiprocessing.get_context("spawn")  # never fork a process running numba threads
-            with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                                     initargs=(max(1, cores // workers),)) as pool:
-                futures = {pool.submit(_compute_point, scene, points[i], engine): i for i in todo}
-                try:
-                    for future in as_completed(futures):
-                        finished(futures[future], future.result())
+            try:
+                with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                                         initargs=(max(1, cores // workers),)) as pool:
+                    futures = {pool.submit(_compute_point, scene, points[i], engine): i for i in todo}
+                    try:
+                        for future in as_completed(futures):
+                            finished(futures[future], future.result())
+                            bar.update()
+                    except BaseException:
+                        pool.shutdown(wait=False, cancel_futures=True)
+                        raise
+            except BrokenProcessPool:
+                # Spawned workers import the main module: a script without an
+                # `if __name__ == "__main__":` guard, or one read from stdin, cannot
+                # start them. Finish here rather than fail.
+                warnings.warn("scan: worker processes could not start (run scans from a script under "
+                              "`if __name__ == '__main__':`, or pass workers=1); running the remaining "
+                              "points in this process", RuntimeWarning, stacklevel=2)
+                for i in todo:
+                    if i not in results:
+                        finished(i, _compute_point(scene, points[i], engine))
                         bar.update()
-                except BaseException:
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    raise
     out = _combine(scene, names, values, [results[i] for i in range(len(points))])
     if saved is not None:
         saved.finish(out)

@@ -102,3 +102,31 @@ def test_bad_workers_and_engine():
         scan(SCENE, workers=0, temperature=[1.0])
     with pytest.raises(ValueError, match="engine must be one of"):
         scan(SCENE, engine="fast", temperature=[1.0])
+
+
+@pytest.mark.parametrize("how", ["stdin", "unguarded script"])
+def test_scans_from_scripts_that_workers_cannot_import_finish_in_process(tmp_path, how):
+    """Spawned workers import the main module: code read from stdin has none (the scan
+    runs in-process at once), and a script without a __main__ guard re-runs itself in
+    the workers, which then fail (the scan warns and finishes in-process). Either way
+    the result is the same."""
+    import subprocess
+    import sys
+
+    script = (
+        "import landscape, montecarlo, xarray as xr\n"
+        "s = montecarlo.Scene(landscape=landscape.sinai(300, seed=1), walkers=300,\n"
+        "    protocol=montecarlo.Tapping(temperature=1.0, taps=200), samples=10, seed=17)\n"
+        f"montecarlo.scan(s, workers=2, progress=False, temperature=[0.5, 1.0]).to_netcdf(r'{tmp_path / 'a.nc'}')\n"
+    )
+    if how == "stdin":
+        done = subprocess.run([sys.executable, "-"], input=script, text=True, capture_output=True, timeout=300)
+        expected = "cannot be imported by worker processes"
+    else:
+        (tmp_path / "job.py").write_text(script)
+        done = subprocess.run([sys.executable, str(tmp_path / "job.py")], text=True, capture_output=True, timeout=300)
+        expected = "worker processes could not start"
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert expected in done.stderr
+    with xr.open_dataset(tmp_path / "a.nc") as back:
+        xr.testing.assert_identical(back.load(), scan(SCENE, workers=1, progress=False, temperature=[0.5, 1.0]))
