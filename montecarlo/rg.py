@@ -18,12 +18,12 @@ not defined).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from landscape import Landscape
+from landscape.seeding import as_seed_sequence, child_key
 
 from . import _kernels
 
@@ -104,8 +104,6 @@ def scale(temperature: float, steps, log_t0: float = DEFAULT_LOG_T0) -> np.ndarr
 def descend_sites(landscape: Landscape, sites, seed=0) -> np.ndarray:
     """The local minimum each site reaches by zero-temperature descent (unwrapped);
     a site on a local maximum goes left or right by a draw from ``seed``."""
-    from landscape.seeding import as_seed_sequence, child_key
-
     positions = np.array(sites, dtype=np.int64)
     state = np.empty((positions.size, 4), dtype=np.uint64)
     _kernels.seed_walkers(child_key(as_seed_sequence(seed)), 0, state)

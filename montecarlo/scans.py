@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from landscape import __version__
 from landscape.checks import check_integer
 
 from ._progress import progress_bar
@@ -186,7 +187,7 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     workers = check_integer("workers", workers, minimum=1)
     if progress is None:
         progress = len(points) > 1
-    identity = json.dumps({"scene": scene.to_json(), "engine": engine, "version": scene.to_dict().get("version", "")})
+    identity = json.dumps({"scene": scene.to_json(), "engine": engine, "version": __version__})
     saved = _Store(store, identity) if store is not None else None
     results = {}
     if saved is not None:

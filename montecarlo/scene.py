@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import json
 import hashlib
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -215,10 +215,7 @@ class Scene:
 
     def replace(self, **changes) -> "Scene":
         """A copy with some fields changed, validated again."""
-        fields = {f: getattr(self, f) for f in ("landscape", "walkers", "protocol", "start", "observables", "samples",
-                                                 "seed", "realizations")}
-        fields.update(changes)
-        return Scene(**fields)
+        return replace(self, **changes)
 
     def to_dict(self) -> dict:
         """The scene's parameters (the landscape by recipe or content hash), JSON-ready."""
