@@ -9,7 +9,7 @@ Quick start::
 """
 
 from .material import SAFETY_FACTOR, Material
-from .packing import Packing, normalize_seed, random_packing
+from .packing import Packing, random_packing, sphere_volume, volume_fraction
 from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain
 from .simulation import BlowUpError, RunResult, Simulation, prepare, resume, run
 from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law, shear_jamming_series,
@@ -18,7 +18,7 @@ from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law, shear_jam
 from .reference import load_reference, save_reference
 
 __all__ = [
-    "Material", "SAFETY_FACTOR", "Packing", "random_packing", "normalize_seed",
+    "Material", "SAFETY_FACTOR", "Packing", "random_packing", "sphere_volume", "volume_fraction",
     "CyclicCompression", "DeviatoricShear", "DiagonalStrain",
     "Simulation", "run", "resume", "prepare", "RunResult", "BlowUpError",
     "P_STAR_THRESHOLD", "jamming_points", "shear_jamming_strain", "cyclic_history",

@@ -50,6 +50,17 @@ def _min_image(d, length, half):
 
 
 @njit(cache=True, inline="always")
+def _merged_force(fbuf, nb, i, a, gamb, vpred):
+    """Component a of sphere i's force: the pair forces of the nb chunk buffers
+    (summed in chunk order, and cleared for the next step) plus the drag."""
+    acc = 0.0
+    for b in range(nb):
+        acc += fbuf[b, i, a]
+        fbuf[b, i, a] = 0.0
+    return acc - gamb * vpred[i, a]
+
+
+@njit(cache=True, inline="always")
 def _list_if_near(nbr, cap, cnt, i, j, xi, yi, zi, ri, pos, radius, box, hx, hy, hz, skin):
     """Append j to i's Verlet list if it is a kept pair within contact + skin; the
     new count (it keeps counting past the capacity, so the caller can grow it)."""
@@ -249,12 +260,7 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
                 v2 = 0.0
                 for a in range(3):
                     if s > 0:
-                        # merge the previous step's pair forces, add the drag
-                        acc = 0.0
-                        for b in range(nb):
-                            acc += fbuf[b, i, a]
-                            fbuf[b, i, a] = 0.0
-                        fi = acc - gamb * vpred[i, a]
+                        fi = _merged_force(fbuf, nb, i, a, gamb, vpred)
                         force[i, a] = fi
                         fa = fi * im
                         vh = vel[i, a] + h * fa
@@ -316,11 +322,7 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
         for i in prange(n):
             im = inv_mass[i]
             for a in range(3):
-                acc = 0.0
-                for b in range(nb):
-                    acc += fbuf[b, i, a]
-                    fbuf[b, i, a] = 0.0
-                fi = acc - gamb * vpred[i, a]
+                fi = _merged_force(fbuf, nb, i, a, gamb, vpred)
                 force[i, a] = fi
                 vel[i, a] = vel[i, a] + h * fi * im
     return nbr, status, steps_done, n_rebuilds

@@ -26,10 +26,12 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import OptimizeWarning, curve_fit
 
+from landscape import __version__
+
 from . import _validate as _v
 from .packing import Packing
 from .protocols import STAGE_UNLOAD, CyclicCompression
-from .simulation import package_version, run
+from .simulation import run
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +168,7 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
     params = json.loads(traces[float(amps[0])].attrs["parameters"])
     params["protocol"]["phi_max"] = [float(a) for a in amps]
     hist.attrs.update(title="DEM jamming-point history", software="mesocompaction.dem_link",
-                      function="dem_link.cyclic_history", version=package_version(),
+                      function="dem_link.cyclic_history", version=__version__,
                       seed=packing.seed, n_particles=packing.n, threshold=threshold,
                       parameters=json.dumps(params))
     return hist, traces
@@ -242,7 +244,7 @@ def _fit_dataset(val, err, names, law, extra_dims=None):
          "stderr": (dims, err, {"units": "1", "long_name":
                                 "standard error from the covariance (0: fixed)"})},
         coords=coords, attrs={"law": law, "software": "mesocompaction.dem_link",
-                              "version": package_version(),
+                              "version": __version__,
                               "function": "scipy.optimize.curve_fit"})
 
 
@@ -340,7 +342,7 @@ def shear_jamming_series(packing: Packing, *, phi, strain_rate: float, max_strai
                                                        "C* at the end of the shear"})},
         coords={"phi": ("phi", phis, {"units": "1", "long_name": "volume fraction"})},
         attrs={"title": "DEM shear-jamming strains", "software": "mesocompaction.dem_link",
-               "function": "dem_link.shear_jamming_series", "version": package_version(),
+               "function": "dem_link.shear_jamming_series", "version": __version__,
                "seed": packing.seed, "threshold": threshold,
                "parameters": json.dumps({"strain_rate": strain_rate, "max_strain": max_strain,
                                          "compress_rate": compress_rate,

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+from landscape.seeding import as_seed_sequence
 
 from . import _kernels
 from . import _validate as _v
@@ -16,16 +17,14 @@ from .material import Material
 PHI_PLACE_MAX = 0.5
 
 
-def normalize_seed(seed) -> np.random.SeedSequence:
-    """Normalise ``int | numpy.random.SeedSequence | None`` to a SeedSequence."""
-    if isinstance(seed, np.random.SeedSequence):
-        return seed
-    if seed is None:
-        return np.random.SeedSequence()
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise TypeError(f"seed must be a non-negative int, a numpy.random.SeedSequence "
-                        f"or None, got {seed!r}")
-    return np.random.SeedSequence(int(seed))
+def sphere_volume(radii) -> float:
+    """Total volume [m^3] of spheres of ``radii`` [m] (overlaps not subtracted)."""
+    return float(4.0 / 3.0 * math.pi * np.sum(np.asarray(radii) ** 3))
+
+
+def volume_fraction(radii, box) -> float:
+    """Volume fraction [1] of spheres of ``radii`` [m] in a box of sides ``box`` [m]."""
+    return sphere_volume(radii) / float(np.prod(box))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -96,7 +95,7 @@ class Packing:
     @property
     def phi(self) -> float:
         """Volume fraction [1] (overlaps not subtracted)."""
-        return float(4.0 / 3.0 * math.pi * np.sum(self.radii ** 3) / self.volume)
+        return volume_fraction(self.radii, self.box)
 
     def with_material(self, material: Material) -> "Packing":
         """The same configuration with another material (forces recomputed)."""
@@ -135,11 +134,11 @@ def random_packing(*, n: int, phi: float, material: Material | None = None,
     material = Material() if material is None else material
     if not isinstance(material, Material):
         raise TypeError(f"material must be a Material, got {type(material).__name__}")
-    ss = normalize_seed(seed)
+    ss = as_seed_sequence(seed)
     rng = np.random.default_rng(ss)
     radii = rng.uniform(material.r_min, material.r_max, size=n)
     radii = np.sort(radii)[::-1].copy()
-    vol = 4.0 / 3.0 * math.pi * np.sum(radii ** 3) / phi
+    vol = sphere_volume(radii) / phi
     length = vol ** (1.0 / 3.0)
     box = np.full(3, length)
     pos = np.zeros((n, 3))

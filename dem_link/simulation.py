@@ -13,16 +13,17 @@ import math
 import os
 import time as _time
 from dataclasses import dataclass
-from importlib.metadata import PackageNotFoundError, version
 
 import numba
 import numpy as np
 import xarray as xr
 
+from landscape import __version__
+
 from . import _kernels
 from . import _validate as _v
 from .material import Material
-from .packing import Packing
+from .packing import Packing, volume_fraction
 from .protocols import STAGES, protocol_from_dict
 
 log = logging.getLogger(__name__)
@@ -47,14 +48,6 @@ CHECKPOINT_VERSION = 1
 #: too small to pay for the parallel regions (and on a busy machine waiting
 #: threads make it much slower). Results do not depend on the thread count.
 PARALLEL_MIN_N = 1000
-
-
-def package_version() -> str:
-    """Installed version of the ``mesocompaction`` distribution."""
-    try:
-        return version("mesocompaction")
-    except PackageNotFoundError:  # pragma: no cover
-        return "unknown"
 
 
 class BlowUpError(RuntimeError):
@@ -115,7 +108,7 @@ class Simulation:
                 f"cutoff 2 (2 r_max + skin) = {2 * self.rc_max:.4g} m; use more spheres")
         n = packing.n
         self.radius = np.ascontiguousarray(packing.radii, dtype=np.float64)
-        self.mass = mat.density * 4.0 / 3.0 * math.pi * self.radius ** 3
+        self.mass = mat.mass(self.radius)
         self.inv_mass = 1.0 / self.mass
         self.pos = np.array(packing.positions, dtype=np.float64)
         self.vel = np.array(packing.velocities, dtype=np.float64)
@@ -158,7 +151,7 @@ class Simulation:
     @property
     def phi(self) -> float:
         """Volume fraction [1]."""
-        return float(4.0 / 3.0 * math.pi * np.sum(self.radius ** 3) / self.volume)
+        return volume_fraction(self.radius, self.box)
 
     @property
     def packing(self) -> Packing:
@@ -451,7 +444,7 @@ class _Runner:
         return {
             "title": "DEM trace",
             "software": "mesocompaction.dem_link",
-            "version": package_version(),
+            "version": __version__,
             "function": "dem_link.run",
             "seed": sim.seed,
             "n_particles": sim.n,

@@ -1,5 +1,6 @@
 """Protocol runs: traces, NetCDF, checkpoint/resume, shear, threads, jamming, fits, reference."""
 
+import importlib.metadata
 import json
 import os
 import subprocess
@@ -39,7 +40,7 @@ def test_trace_contents_and_netcdf_roundtrip(start, tmp_path):
         assert "units" in tr[name].attrs and "long_name" in tr[name].attrs, name
     params = json.loads(tr.attrs["parameters"])
     assert params["protocol"]["phi_max"] == 0.70 and params["n"] == 120
-    assert tr.attrs["version"] == dem_link.simulation.package_version()
+    assert tr.attrs["version"] == importlib.metadata.version("mesocompaction")
     assert np.all(np.diff(tr["step"].values) > 0)
     assert tr["phi"].max() == pytest.approx(0.70, abs=1e-4)
     assert tr["phi"].values[-1] == pytest.approx(0.58, abs=1e-4)
