@@ -65,6 +65,12 @@ class Recipe:
     def n_sites(self) -> int:
         return self.params["n_sites"]
 
+    @property
+    def boundary(self) -> str:
+        """The boundary of every realization: the parameter, else the generator's default."""
+        default = inspect.signature(GENERATORS[self.generator]).parameters["boundary"].default
+        return self.params.get("boundary", default)
+
     def build(self, seed) -> Landscape:
         """The landscape of this recipe for ``seed`` (int, SeedSequence or None)."""
         return GENERATORS[self.generator](**self.params, seed=seed)

@@ -506,3 +506,201 @@ def descend_walkers(positions, winding, state, energy, periodic):
         x, wind, s0, s1, s2, s3 = _descend(x, wind, s0, s1, s2, s3, energy, periodic, n_sites)
         positions[i], winding[i] = np.int64(x), wind
         state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
+
+
+# --- Engine "exact": the site distribution, propagated ------------------------------------
+#
+# Notation: left[x], right[x] = probability that one step moves a walker at x to x - 1,
+# x + 1 (half the Metropolis acceptance; 0 past a reflecting wall); G = I - P, the chain's
+# generator. p P^s for s >= 32 comes from the contour integral (see ``montecarlo.exact``)
+# p Q^m = (1/2 pi i) \int e^{(m+1) w} p (e^w I - Q)^{-1} dw, Q = P^2, on Weideman's
+# optimised Talbot contour; e^w I - Q factors as (z I - P)(z I + P) with z = e^{w/2}, and
+# z I - P = (z - 1) I + G keeps the small rates that decide the slow modes.
+
+#: Talbot contour w(theta) = (N / m) (SIGMA + MU theta cot(ALPHA theta) + i NU theta), midpoint
+#: rule with N nodes on (-pi, pi) (Weideman 2006, Math. Comp. 75, 1341); the nodes come in
+#: conjugate pairs, so N / 2 resolvents are computed.
+TALBOT_NODES = 24
+_SIGMA, _MU, _ALPHA, _NU = -0.6122, 0.5017, 0.6407, 0.2645
+
+
+@njit(cache=True)
+def move_probabilities(energy, temperature, periodic, left, right):
+    """``left[x]``, ``right[x]``: one step's probability of moving from x to x - 1, x + 1."""
+    n = energy.size
+    for x in range(n):
+        for d in range(2):
+            y = x + 2 * d - 1
+            p = 0.0
+            if 0 <= y < n or periodic:
+                dv = energy[y % n] - energy[x]
+                # dv / T may overflow to inf: exp(-inf) = 0, never NaN (dv > 0, T > 0).
+                p = 0.5 if dv <= 0.0 else 0.5 * np.exp(-dv / temperature)
+            if d == 0:
+                left[x] = p
+            else:
+                right[x] = p
+
+
+@njit(cache=True)
+def step_distribution(p, left, right, periodic, steps, out):
+    """``out = p P^steps`` by plain steps (sums of non-negative terms: no cancellation)."""
+    n = p.size
+    src = p.copy()
+    dst = np.empty(n)
+    for _ in range(steps):
+        for y in range(n):
+            s = src[y] * ((0.5 - left[y]) + (0.5 - right[y]))
+            if y > 0:
+                s += src[y - 1] * right[y - 1]
+            elif periodic:
+                s += src[n - 1] * right[n - 1]
+            if y < n - 1:
+                s += src[y + 1] * left[y + 1]
+            elif periodic:
+                s += src[0] * left[0]
+            dst[y] = s
+        src, dst = dst, src
+    out[:] = src
+
+
+@njit(cache=True)
+def _rest(x, energy, periodic, n):
+    """Where the zero-temperature descent from a site that is not a local maximum stops."""
+    while True:
+        v = energy[x]
+        if (periodic or x > 0) and energy[(x - 1) % n] < v:
+            x = (x - 1) % n
+        elif (periodic or x < n - 1) and energy[(x + 1) % n] < v:
+            x = (x + 1) % n
+        else:
+            return x
+
+
+@njit(cache=True)
+def descent_targets(energy, periodic, via_left, via_right):
+    """The quench's end sites: a walker at x ends at ``via_left[x]`` or ``via_right[x]``
+    with probability 1/2 each (they differ only at a local maximum)."""
+    n = energy.size
+    for x in range(n):
+        v = energy[x]
+        down_left = (periodic or x > 0) and energy[(x - 1) % n] < v
+        down_right = (periodic or x < n - 1) and energy[(x + 1) % n] < v
+        if down_left and down_right:
+            via_left[x] = _rest((x - 1) % n, energy, periodic, n)
+            via_right[x] = _rest((x + 1) % n, energy, periodic, n)
+        else:
+            via_left[x] = via_right[x] = _rest(x, energy, periodic, n)
+
+
+@njit(cache=True)
+def quenched_taps(p, left, right, periodic, steps_per_tap, via_left, via_right, taps, out):
+    """``out = p (P^steps_per_tap R)^taps``, R the quench, tap by tap."""
+    q = p.copy()
+    moved = np.empty(p.size)
+    for _ in range(taps):
+        step_distribution(q, left, right, periodic, steps_per_tap, moved)
+        q[:] = 0.0
+        for x in range(p.size):
+            q[via_left[x]] += 0.5 * moved[x]
+            q[via_right[x]] += 0.5 * moved[x]
+    out[:] = q
+
+
+@njit(cache=True)
+def _solve_generator(dz, left, right, rhs, x, u, r):
+    """Solve ``x (dz I + G) = rhs`` for the chain without the bond (n-1, 0) (Thomas).
+
+    The pivots u[y] are kept as ``g + right[y]`` with ``g = dz + left[y] g' / u[y-1]``:
+    sums of terms of one sign for real dz > 0, so the small rates that set the slow
+    modes are never lost by subtracting nearly equal numbers.
+    """
+    n = rhs.size
+    g = dz
+    u[0] = g + (right[0] if n > 1 else 0.0)
+    r[0] = rhs[0]
+    for y in range(1, n):
+        g = dz + left[y] * g / u[y - 1]
+        u[y] = g + (right[y] if y < n - 1 else 0.0)
+        r[y] = rhs[y] + right[y - 1] * r[y - 1] / u[y - 1]
+    x[n - 1] = r[n - 1] / u[n - 1]
+    for y in range(n - 1, 0, -1):
+        x[y - 1] = (r[y - 1] + left[y] * x[y]) / u[y - 1]
+
+
+@njit(cache=True)
+def _solve_shifted(c, left, right, rhs, x, u, r):
+    """Solve ``x (c I - G) = rhs`` for the chain without the bond (n-1, 0) (Thomas;
+    c = 2 + dz, the factor z I + P, whose pivots stay near 1 or more)."""
+    n = rhs.size
+    for y in range(n):
+        d = c - (left[y] if y > 0 else 0.0) - (right[y] if y < n - 1 else 0.0)
+        if y == 0:
+            u[0] = d
+            r[0] = rhs[0]
+        else:
+            u[y] = d - left[y] * right[y - 1] / u[y - 1]
+            r[y] = rhs[y] - right[y - 1] * r[y - 1] / u[y - 1]
+    x[n - 1] = r[n - 1] / u[n - 1]
+    for y in range(n - 1, 0, -1):
+        x[y - 1] = (r[y - 1] - left[y] * x[y]) / u[y - 1]
+
+
+@njit(cache=True)
+def _solve(shifted, c, left, right, periodic, rhs, x, u, r, w, v):
+    """``x (c I - G) = rhs`` (shifted) or ``x (c I + G) = rhs``; on a ring the bond
+    (n-1, 0) is the rank-one term (left[0] e_0 - right[n-1] e_{n-1}) (e_0 - e_{n-1})^T of
+    G, added back by Sherman-Morrison."""
+    if shifted:
+        _solve_shifted(c, left, right, rhs, x, u, r)
+    else:
+        _solve_generator(c, left, right, rhs, x, u, r)
+    if not periodic:
+        return
+    n = rhs.size
+    v[:] = 0.0
+    v[0] = 1.0
+    v[n - 1] = -1.0
+    if shifted:
+        _solve_shifted(c, left, right, v, w, u, r)
+    else:
+        _solve_generator(c, left, right, v, w, u, r)
+    sign = -1.0 if shifted else 1.0
+    xu = left[0] * x[0] - right[n - 1] * x[n - 1]
+    wu = left[0] * w[0] - right[n - 1] * w[n - 1]
+    f = sign * xu / (1.0 + sign * wu)
+    for i in range(n):
+        x[i] -= f * w[i]
+
+
+@njit(cache=True, parallel=True)
+def contour_distribution(p, left, right, periodic, half_steps, out):
+    """``out = p Q^half_steps``, Q = P^2 (half_steps >= 16), by the Talbot contour."""
+    n = p.size
+    nodes = TALBOT_NODES // 2
+    acc = np.zeros((nodes, n))
+    h = TALBOT_NODES / half_steps
+    for k in prange(nodes):
+        theta = (k + 0.5) * (2.0 * np.pi / TALBOT_NODES)
+        cot = 1.0 / np.tan(_ALPHA * theta)
+        w = h * complex(_SIGMA + _MU * theta * cot, _NU * theta)
+        dw = h * complex(_MU * (cot - _ALPHA * theta / np.sin(_ALPHA * theta) ** 2), _NU)
+        # dz = e^{w/2} - 1 without cancellation
+        hr, hi = 0.5 * w.real, 0.5 * w.imag
+        dz = complex(np.expm1(hr) * np.cos(hi) - 2.0 * np.sin(0.5 * hi) ** 2, np.exp(hr) * np.sin(hi))
+        rhs = p.astype(np.complex128)
+        y = np.empty(n, np.complex128)
+        u = np.empty(n, np.complex128)
+        r = np.empty(n, np.complex128)
+        ws = np.empty(n if periodic else 0, np.complex128)
+        vs = np.empty(n if periodic else 0, np.complex128)
+        _solve(True, 2.0 + dz, left, right, periodic, rhs, y, u, r, ws, vs)   # p (zI + P)^-1
+        _solve(False, dz, left, right, periodic, y, rhs, u, r, ws, vs)        # ... (zI - P)^-1
+        weight = np.exp((half_steps + 1) * w) * dw * complex(0.0, -2.0 / TALBOT_NODES)
+        for s in range(n):
+            acc[k, s] = (weight * rhs[s]).real
+    for s in prange(n):
+        total = 0.0
+        for k in range(nodes):
+            total += acc[k, s]
+        out[s] = total

@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import logging
 
+import numba
 import numpy as np
 import xarray as xr
 
 from landscape import Landscape
-from landscape.checks import check_choice, check_real
+from landscape.checks import check_choice, check_memory, check_real
 from landscape.seeding import child_key
 
-from . import _kernels
+from . import _kernels, exact
 from ._progress import progress_bar
 from .results import build_dataset, combine_realizations, merge_blocks
 from .scene import Scene
 
-__all__ = ["run", "ENGINES"]
+__all__ = ["run", "ENGINES", "choose_engine", "resting_acceptance", "EXACT_BUDGET", "REJECTION_FREE_BELOW"]
 
 log = logging.getLogger(__name__)
 
@@ -218,13 +219,124 @@ def _run_rg(scene: Scene, ls, key, progress: bool, log_t0: float):
     return data, sample_steps, {"rg_log_t0": log_t0}
 
 
+#: Observables the exact engine returns (ensemble means of the distribution).
+EXACT_OBSERVABLES = ("energy", "density", "occupation")
+
+
+def _start_distribution(scene: Scene, n: int) -> np.ndarray:
+    """The walkers' start as a distribution over sites (uniform, one site, or the
+    empirical distribution of the given start sites)."""
+    if isinstance(scene.start, str):
+        return np.full(n, 1.0 / n)
+    if isinstance(scene.start, int):
+        p = np.zeros(n)
+        p[scene.start] = 1.0
+        return p
+    return np.bincount(scene.start, minlength=n) / scene.walkers
+
+
+def _check_exact(scene: Scene, ls) -> None:
+    extra = [o for o in scene.observables if o not in EXACT_OBSERVABLES]
+    if extra:
+        raise ValueError(f"engine 'exact' returns ensemble means only ({', '.join(EXACT_OBSERVABLES)}); "
+                         f"observables {extra} need a sampling engine ('metropolis' or 'rejection_free')")
+    work = exact.cost(scene)
+    if any(stage.quench for stage in scene.protocol.stages()) and work > exact.QUENCH_BUDGET:
+        raise ValueError(f"engine 'exact' propagates a quenched protocol tap by tap: this scene needs {work:.2g} "
+                         f"site-updates, beyond {exact.QUENCH_BUDGET:.0e}; use 'rejection_free' or fewer taps")
+    check_memory("engine 'exact' on this scene", exact.memory_estimate(scene, numba.get_num_threads()))
+
+
+def _run_exact(scene: Scene, ls, key, progress: bool):
+    """The master equation: the site distribution, propagated (see ``montecarlo.exact``)."""
+    _check_exact(scene, ls)
+    n = ls.n_sites
+    scaled = ls.energy / ls.energy_scale
+    plan, sample_steps = _segments(scene)
+    n_samples = len(scene.sample_taps)
+    mean, var = np.empty(n_samples), np.empty(n_samples)
+    occupation = np.empty((n_samples, n)) if "occupation" in scene.observables else None
+    p = _start_distribution(scene, n)
+    with progress_bar(exact.cost(scene), "exact", progress, unit="site-update") as bar:
+        for stage, taps, record in plan:
+            chain = exact.Propagator(ls, stage.temperature)
+            stage_start, done = p, 0
+            for n_taps, r in zip(taps, record):
+                done += n_taps
+                if stage.quench:  # tap by tap, from the previous segment, in ~0.1 s pieces
+                    per_tap = (stage.steps_per_tap + 1) * n
+                    piece = max(1, _CHUNK_WALKER_STEPS // per_tap)
+                    for first in range(0, n_taps, piece):
+                        p = chain.quenched_taps(p, min(piece, n_taps - first), stage.steps_per_tap)
+                        bar.update(min(piece, n_taps - first) * per_tap)
+                else:  # from the stage's start: errors do not pile up over samples
+                    p = chain.steps(stage_start, done * stage.steps_per_tap)
+                    bar.update(exact.propagation_cost(ls))
+                if r >= 0:
+                    total = p.sum()
+                    mean[r] = p @ scaled / total
+                    var[r] = p @ (scaled - mean[r]) ** 2 / total
+                    if occupation is not None:
+                        occupation[r] = scene.walkers * p / total
+    data = _energy_observables(scene, ls, mean, var)
+    if occupation is not None:
+        data["occupation"] = (("tap", "site"), occupation)
+    return data, sample_steps, {"exact_method": exact.METHOD}
+
+
 #: Engines by name. Each takes (scene, landscape, walker key, progress, **options) and
 #: returns (data, sample_steps, attrs).
 ENGINES = {
     "metropolis": _run_sampler(_MetropolisStepper, "metropolis"),
     "rejection_free": _run_sampler(_RejectionFreeStepper, "rejection_free"),
+    "exact": _run_exact,
     "rg": _run_rg,
 }
+
+
+#: Acceptance at rest (``resting_acceptance``) below which "auto" samples with holding
+#: times: the measured crossover of the two samplers' wall times on a Sinai landscape
+#: (``benchmarks/throughput.py``).
+REJECTION_FREE_BELOW = 0.25
+#: Largest exact propagation (site-updates) "auto" chooses: a few seconds.
+EXACT_BUDGET = 2 * 10**9
+
+
+def resting_acceptance(scene: Scene, ls) -> float:
+    """The acceptance of a walker at rest: the chance that a proposal is accepted at the
+    local minima where the descent from a uniform start ends (each weighted by its basin),
+    averaged over all the protocol's steps. Walkers spend most steps near such minima, so
+    this is the acceptance that decides what rejections cost (about ``exp(-step / T)``
+    on a Sinai landscape, while the plain site average stays near 1/2 at any T)."""
+    n, periodic = ls.n_sites, ls.boundary == "periodic"
+    via_left, via_right = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    _kernels.descent_targets(ls.energy, periodic, via_left, via_right)
+    basin = (np.bincount(via_left, minlength=n) + np.bincount(via_right, minlength=n)) / (2.0 * n)
+    left, right = np.empty(n), np.empty(n)
+    weighted, steps = 0.0, 0
+    for stage in scene.protocol.stages():
+        _kernels.move_probabilities(ls.energy, stage.temperature, periodic, left, right)
+        k = stage.taps * stage.steps_per_tap
+        weighted += k * (basin @ (left + right))
+        steps += k
+    return weighted / steps
+
+
+def choose_engine(scene: Scene) -> tuple[str, str]:
+    """The engine "auto" runs for ``scene``, and why (see ``run``)."""
+    means_only = all(o in EXACT_OBSERVABLES for o in scene.observables)
+    work = exact.cost(scene)
+    if means_only and work <= EXACT_BUDGET:
+        return "exact", (f"only ensemble means asked and the master equation costs {work:.2g} site-updates "
+                         f"(<= {EXACT_BUDGET:.0e}): no sampling noise")
+    why_not = (f"observables {[o for o in scene.observables if o not in EXACT_OBSERVABLES]} need sampling"
+               if not means_only else f"the master equation would cost {work:.2g} site-updates (> {EXACT_BUDGET:.0e})")
+    ls = scene.landscape if isinstance(scene.landscape, Landscape) else scene.landscape.build(_realization_seed(scene.seed, 0))
+    acceptance = resting_acceptance(scene, ls)
+    if acceptance < REJECTION_FREE_BELOW:
+        return "rejection_free", (f"{why_not}; acceptance at rest {acceptance:.3g} < {REJECTION_FREE_BELOW}: "
+                                  f"holding times skip the rejected proposals")
+    return "metropolis", f"{why_not}; acceptance at rest {acceptance:.3g} >= {REJECTION_FREE_BELOW}"
 
 
 def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = None,
@@ -235,16 +347,30 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     ----------
     scene : Scene
     engine : str
-        One of ``ENGINES``: "metropolis" samples the chain step by step;
-        "rejection_free" samples the same chain exactly by drawing, at each
-        visit, the geometric number of steps before the walker moves and the
-        direction of the move: far faster when acceptance is low (cold scenes),
-        slower when most proposals are accepted; "rg" puts every walker at the
-        bottom of its renormalised valley at Gamma = T ln(t / t0) (asymptotic,
-        Gamma >> step, T; cost independent of t; see ``montecarlo.rg``).
+        "auto" or one of ``ENGINES``, which all obey the chain of ``DESIGN.md``:
+
+        - "metropolis" samples the chain step by step;
+        - "rejection_free" samples the same chain exactly by drawing, at each
+          visit, the geometric number of steps before the walker moves and the
+          direction of the move: far faster when acceptance is low (cold
+          scenes), slower when most proposals are accepted;
+        - "exact" propagates the site distribution (the master equation, see
+          ``montecarlo.exact``): energy, density and occupation with no sampling
+          noise, at a cost independent of the number of steps (tap by tap with
+          a quench);
+        - "rg" puts every walker at the bottom of its renormalised valley at
+          Gamma = T ln(t / t0) (asymptotic, Gamma >> step, T; cost independent of
+          t; see ``montecarlo.rg``);
+        - "auto" runs the cheapest engine that is exact for the request:
+          "exact" when only energy, density or occupation are asked and the
+          propagation costs at most ``EXACT_BUDGET`` site-updates, else
+          "rejection_free" when the acceptance at rest (``resting_acceptance``)
+          is below ``REJECTION_FREE_BELOW``, else "metropolis". Never "rg" (it is
+          asymptotic). The choice and the reason are in the attrs
+          ``engine`` and ``engine_reason``.
     progress : bool or None
-        Show a progress bar (tqdm, if installed); None shows one when the run
-        has at least 2e8 walker-steps (about a second).
+        Show a progress bar (tqdm, if installed); None shows one for about a
+        second of work or more (2e8 walker-steps, or site-updates for "exact").
     log_t0 : float, optional
         ln t0 for engine "rg" (default ``rg.DEFAULT_LOG_T0`` = 4.0, calibrated
         against Metropolis at T = step = 1).
@@ -265,10 +391,12 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     >>> ds = montecarlo.run(scene)
     >>> ds.density.dims, ds.attrs["engine"]
     (('tap',), 'metropolis')
+    >>> montecarlo.run(scene, engine="auto").attrs["engine"]
+    'exact'
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a montecarlo.Scene, got {type(scene).__name__}")
-    check_choice("engine", engine, tuple(ENGINES))
+    check_choice("engine", engine, ("auto",) + tuple(ENGINES))
     options = {}
     if engine == "rg":
         from .rg import DEFAULT_LOG_T0
@@ -276,20 +404,28 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
         options["log_t0"] = DEFAULT_LOG_T0 if log_t0 is None else check_real("log_t0", log_t0)
     elif log_t0 is not None:
         raise ValueError(f"log_t0 is an option of engine 'rg' only, not of {engine!r}")
+    reason = None
+    if engine == "auto":
+        engine, reason = choose_engine(scene)
+        log.info("engine 'auto' chose %r: %s", engine, reason)
     if progress is None:
         steps = sum(s.taps * s.steps_per_tap for s in scene.protocol.stages())
-        progress = scene.walkers * steps >= 2 * 10**8
+        progress = (exact.cost(scene) if engine == "exact" else scene.walkers * steps) >= 2 * 10**8
     log.debug("running %s with engine %s", scene, engine)
     if isinstance(scene.landscape, Landscape):
-        return _run_on(scene, scene.landscape, child_key(scene.seed), engine, bool(progress), options)
-    datasets = []
-    with progress_bar(scene.realizations, "realizations", bool(progress) and scene.realizations > 1,
-                      unit="landscape") as bar:
-        for r in range(scene.realizations):
-            ls = scene.landscape.build(_realization_seed(scene.seed, r))
-            datasets.append(_run_on(scene, ls, child_key(scene.seed, 1, r), engine, bool(progress), options))
-            bar.update()
-    return combine_realizations(datasets)
+        ds = _run_on(scene, scene.landscape, child_key(scene.seed), engine, bool(progress), options)
+    else:
+        datasets = []
+        with progress_bar(scene.realizations, "realizations", bool(progress) and scene.realizations > 1,
+                          unit="landscape") as bar:
+            for r in range(scene.realizations):
+                ls = scene.landscape.build(_realization_seed(scene.seed, r))
+                datasets.append(_run_on(scene, ls, child_key(scene.seed, 1, r), engine, bool(progress), options))
+                bar.update()
+        ds = combine_realizations(datasets)
+    if reason is not None:
+        ds.attrs.update(engine_requested="auto", engine_reason=reason)
+    return ds
 
 
 def _realization_seed(seed: np.random.SeedSequence, r: int) -> np.random.SeedSequence:

@@ -1,0 +1,130 @@
+"""Engine "exact": the master equation of the chain, solved without sampling.
+
+The walkers' site distribution ``p_t`` obeys ``p_{t+1} = p_t P`` with P the one-step
+Metropolis matrix of ``DESIGN.md`` (tridiagonal, plus two corners on a ring). The engine
+returns the ensemble observables of ``p_t`` (mean and variance of the energy and the
+density, and the expected occupation) with no sampling noise.
+
+Method
+------
+Up to 31 steps ``p P^s`` is stepped directly. From 32 steps on it is the contour integral
+
+    p P^s = p P^r Q^m,   s = 2m + r,   Q = P^2,
+    p Q^m = (1 / 2 pi i) \\int_C e^{(m+1) w} p (e^w I - Q)^{-1} dw,
+
+over Weideman's optimised Talbot contour C (24 nodes, 12 by symmetry) that encloses
+the spectrum of ``log Q`` (Q is similar to a symmetric matrix with eigenvalues in [0, 1];
+squaring P moves the eigenvalues near -1 of a nearly bipartite chain next to those near
++1). Each node costs two tridiagonal solves, since ``e^w I - Q = (z I - P)(z I + P)``
+with ``z = e^{w/2}``; on a ring the bond (n-1, 0) is added back by Sherman-Morrison.
+So the cost is ``O(n_sites)`` per sample whatever the number of steps: 1e9 or 1e15
+steps cost what 1e3 steps cost. Every sample is computed from the start of its
+temperature stage, so errors never accumulate from sample to sample.
+
+Accuracy, and where it ends
+---------------------------
+The spectral decomposition of the symmetrised chain is the textbook route and it
+fails here: its eigenvectors carry absolute rounding errors that the
+similarity ``D^{-1/2}`` amplifies by ``exp(dV / 2T)``, and its slow eigenvalues
+``1 - exp(-barrier / T)`` agree with 1 to more digits than float64 has. The contour
+integral never forms eigenvectors, and ``z I - P`` is written as ``(z - 1) I + G`` with
+``G = I - P`` built from the move probabilities themselves, and solved in the
+differential form (pivots as sums of same-sign terms), so the small rates that set
+the slow modes are never lost by cancellation.
+
+Measured (``tests/test_exact.py`` and ``benchmarks/time_vs_error.py``):
+
+- against the 50-digit matrix power on small landscapes the mean energy agrees to
+  a few 1e-15 (relative) from 32 to 1e12 steps;
+- against direct stepping on Sinai landscapes of 4096 and 1e4 sites at T = 0.3..1
+  (far from equilibrium, ``exp(dV / T)`` beyond 1e100) to about 1e-13 in the mean
+  energy and 1e-11 (relative) in every occupation above 1e-6.
+
+The quadrature itself is accurate to about 1e-14 in the sum of the 12 terms, whose
+largest is ``e^{4.1} ~ 60`` times the result: a site probability far below ``1e-14``
+of the largest one is noise of that size (the engine clips the rare negative ones to
+0). An energy variance much smaller than ``1e-13 E^2`` is likewise not resolved.
+
+With ``quench=True`` a tap is not a power of one tridiagonal matrix: the engine then
+propagates tap by tap (``steps_per_tap`` steps and the quench's descent map), exact but
+with a cost that grows with the number of taps; runs that would exceed
+``QUENCH_BUDGET`` site-updates are refused before they start.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _kernels
+
+__all__ = ["Propagator", "DIRECT_STEPS", "QUENCH_BUDGET", "METHOD", "cost", "propagation_cost", "memory_estimate"]
+
+#: Recorded in the result's attrs.
+METHOD = ("direct steps below 32 steps, else Talbot contour integral (24 nodes) of p Q^m, Q = P^2; "
+          "quenched taps tap by tap")
+
+#: Below this many steps the distribution is stepped directly (the contour needs m >= 16).
+DIRECT_STEPS = 32
+#: Largest tap-by-tap quench propagation (site-updates) the engine starts: ~10 min.
+QUENCH_BUDGET = 10**12
+
+
+class Propagator:
+    """The chain at one temperature: ``p P^s`` and, with a quench, ``p (P^k R)^taps``."""
+
+    def __init__(self, landscape, temperature: float):
+        n = landscape.n_sites
+        self.periodic = landscape.boundary == "periodic"
+        self.left, self.right = np.empty(n), np.empty(n)
+        _kernels.move_probabilities(landscape.energy, temperature, self.periodic, self.left, self.right)
+        self._energy = landscape.energy
+
+    def steps(self, p: np.ndarray, steps: int) -> np.ndarray:
+        """``p P^steps``."""
+        out = np.empty_like(p)
+        if p.size == 1:  # one site: nothing ever moves
+            out[:] = p
+        elif steps < DIRECT_STEPS:
+            _kernels.step_distribution(p, self.left, self.right, self.periodic, steps, out)
+        else:
+            if steps % 2:
+                _kernels.step_distribution(p, self.left, self.right, self.periodic, 1, out)
+                p = out.copy()
+            _kernels.contour_distribution(p, self.left, self.right, self.periodic, steps // 2, out)
+            np.maximum(out, 0.0, out=out)  # rounding-level negatives (see the module docs)
+        return out
+
+    def quenched_taps(self, p: np.ndarray, taps: int, steps_per_tap: int) -> np.ndarray:
+        """``p (P^steps_per_tap R)^taps`` with R the zero-temperature descent."""
+        n = p.size
+        via_left, via_right = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+        _kernels.descent_targets(self._energy, self.periodic, via_left, via_right)
+        out = np.empty_like(p)
+        _kernels.quenched_taps(p, self.left, self.right, self.periodic, steps_per_tap, via_left, via_right,
+                               taps, out)
+        return out
+
+
+def propagation_cost(landscape) -> int:  # a Landscape or a Recipe
+    """Site-updates of one contour propagation: two solves per node (four on a ring)."""
+    solves = 4 if landscape.boundary == "periodic" else 2
+    return (_kernels.TALBOT_NODES // 2) * solves * landscape.n_sites
+
+
+def cost(scene) -> int:
+    """Site-updates the exact engine does for ``scene`` (per landscape; an upper bound)."""
+    landscape, total = scene.landscape, 0
+    for stage in scene.protocol.stages():
+        if stage.quench:
+            total += stage.taps * (stage.steps_per_tap + 1) * landscape.n_sites
+        else:
+            total += (len(scene.sample_taps) + 1) * propagation_cost(landscape)
+    return total
+
+
+def memory_estimate(scene, threads: int) -> int:
+    """Bytes the exact engine allocates: per-node sums, per-thread solves, samples."""
+    n = scene.n_sites
+    per_thread = 5 * 16 * n
+    occupation = 8 * n * len(scene.sample_taps) if "occupation" in scene.observables else 0
+    return (_kernels.TALBOT_NODES // 2) * 8 * n + threads * per_thread + occupation + 8 * 8 * n
