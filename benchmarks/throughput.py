@@ -1,4 +1,5 @@
-"""Walker-steps per second: the sampling engines against vectorised numpy.
+"""Throughput of every engine: the samplers against vectorised numpy, the crossover
+between the two samplers, and the engines without walkers (exact, rg).
 
 Scene: 1e4 walkers on a Sinai landscape of 2**20 sites (reflecting), T = 1,
 20000 steps (numpy: 1000), uniform start. The engine is timed through ``montecarlo.run``
@@ -12,8 +13,18 @@ numpy versions of the same chain are timed in the same rounds:
   once (the engine's own trick), the fastest numpy we found.
 
 Rounds alternate the methods (this machine is shared and noisy) and each
-figure is the median over rounds. Compile time is measured in fresh processes:
-cold (empty NUMBA_CACHE_DIR) and from cache.
+figure is the median over rounds.
+
+Crossover: metropolis and rejection_free (2 threads) on the same scene at
+temperatures 0.15..2, with the acceptance at rest (``montecarlo.engines.
+resting_acceptance``) that engine "auto" compares with ``REJECTION_FREE_BELOW``.
+
+Engines without walkers: "exact" (site distribution of the 2^20 sites, one
+sample at 2e4 steps and one at 1e12: the cost does not depend on steps) and
+"rg" (2^20 sites, 1e4 walkers, 50 samples out to 1e18 taps).
+
+Compile time is measured in fresh processes, cold (empty NUMBA_CACHE_DIR) and
+from cache, for the first call of each engine.
 
 Run:  python benchmarks/throughput.py [--rounds 5] [--readme]
 """
@@ -36,6 +47,7 @@ import landscape
 import montecarlo
 
 N_SITES, WALKERS, STEPS, TEMPERATURE = 2**20, 10_000, 20_000, 1.0
+CROSSOVER_STEPS = 40_000
 
 
 def numpy_direct(energy, steps, rng):
@@ -73,24 +85,58 @@ COMPILE_SNIPPET = """
 import time
 t0 = time.perf_counter()
 import landscape, montecarlo
-t1 = time.perf_counter()
+times = [time.perf_counter() - t0]
 scene = montecarlo.Scene(landscape=landscape.sinai(100, seed=1), walkers=10,
-                         protocol=montecarlo.Tapping(temperature=1.0, taps=10), seed=1)
-montecarlo.run(scene)
-t2 = time.perf_counter()
-print(t1 - t0, t2 - t1)
+                         protocol=montecarlo.Tapping(temperature=1.0, taps=100), seed=1)
+for engine in ENGINES:
+    t0 = time.perf_counter()
+    montecarlo.run(scene, engine=engine)
+    times.append(time.perf_counter() - t0)
+print(*times)
 """
+COMPILED = ("metropolis", "rejection_free", "exact", "rg")
 
 
 def compile_times():
+    """[import, first run of each engine] in a cold process, then in one from cache."""
+    snippet = COMPILE_SNIPPET.replace("ENGINES", repr(COMPILED))
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         out = []
         for _ in range(2):  # cold, then from the cache the first run wrote
-            res = subprocess.run([sys.executable, "-c", COMPILE_SNIPPET], env=env, capture_output=True,
+            res = subprocess.run([sys.executable, "-c", snippet], env=env, capture_output=True,
                                  text=True, check=True)
             out.append([float(v) for v in res.stdout.split()])
     return out
+
+
+def timed(fn, rounds):
+    """Median wall time of ``fn()`` over ``rounds`` calls."""
+    times = []
+    for _ in range(rounds):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def crossover(ls, rounds):
+    """Rows (T, acceptance at rest, metropolis s, rejection_free s) on the same scene."""
+    rows = []
+    steps = CROSSOVER_STEPS
+    for temperature in (0.01, 0.05, 0.15, 0.3, 0.5, 1.0):
+        scene = montecarlo.Scene(landscape=ls, walkers=WALKERS, protocol=montecarlo.Tapping(
+            temperature=temperature, taps=steps), samples=[0, steps], seed=1)
+        acceptance = montecarlo.engines.resting_acceptance(scene, ls)
+        times = {name: [] for name in ("metropolis", "rejection_free")}
+        for _ in range(rounds):  # alternate the two engines
+            for name in times:
+                t = time.perf_counter()
+                engine(scene, 2, name)
+                times[name].append(time.perf_counter() - t)
+        rows.append((temperature, acceptance, statistics.median(times["metropolis"]),
+                     statistics.median(times["rejection_free"])))
+    return rows
 
 
 def main():
@@ -121,7 +167,15 @@ def main():
             rates[name].append(WALKERS * steps_of[name] / (time.perf_counter() - t))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     median = {name: statistics.median(r) for name, r in rates.items()}
-    (cold_import, cold_run), (warm_import, warm_run) = compile_times()
+    cross = crossover(ls, args.rounds)
+    exact_scene = scene.replace(walkers=1, protocol=montecarlo.Tapping(temperature=TEMPERATURE, taps=10**12),
+                                samples=[0, STEPS, 10**12])
+    montecarlo.run(exact_scene, engine="exact", progress=False)
+    exact_time = timed(lambda: montecarlo.run(exact_scene, engine="exact", progress=False), args.rounds)
+    rg_scene = scene.replace(protocol=montecarlo.Tapping(temperature=TEMPERATURE, taps=10**18), samples=50)
+    montecarlo.run(rg_scene, engine="rg", progress=False)
+    rg_time = timed(lambda: montecarlo.run(rg_scene, engine="rg", progress=False), args.rounds)
+    cold, warm = compile_times()
 
     lines = [
         f"Sampling-engine throughput: {WALKERS:,} walkers, Sinai landscape of 2^20 sites, T = {TEMPERATURE:g}, "
@@ -136,10 +190,25 @@ def main():
                      f"| {rate / median['numpy, tabulated']:.1f}x |")
     lines += [
         "",
-        "| first call of `montecarlo.run` (fresh process) | import | compile + run |",
-        "|---|---:|---:|",
-        f"| cold (empty numba cache) | {cold_import:.2f} s | {cold_run:.2f} s |",
-        f"| from cache | {warm_import:.2f} s | {warm_run:.2f} s |",
+        f"Sampler crossover (same landscape, {WALKERS:,} walkers, {CROSSOVER_STEPS} steps, 2 threads): engine \"auto\" samples "
+        f"with holding times below an acceptance at rest of {montecarlo.engines.REJECTION_FREE_BELOW}.",
+        "",
+        "| T | acceptance at rest | metropolis | rejection_free | rejection_free speed-up |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    for temperature, acceptance, t_m, t_rf in cross:
+        lines.append(f"| {temperature:g} | {acceptance:.3g} | {t_m:.2f} s | {t_rf:.2f} s | {t_m / t_rf:.2f}x |")
+    lines += [
+        "",
+        "| engine without walkers (2^20 sites) | wall time |",
+        "|---|---:|",
+        f"| exact: samples at 0, 2e4 and 1e12 steps | {exact_time:.2f} s |",
+        f"| rg: 1e4 walkers, 50 samples out to 1e18 taps | {rg_time:.2f} s |",
+        "",
+        "| first call of `montecarlo.run` (fresh process) | import | " + " | ".join(COMPILED) + " |",
+        "|---|---:|" + "---:|" * len(COMPILED),
+        "| cold (empty numba cache) | " + " | ".join(f"{t:.2f} s" for t in cold) + " |",
+        "| from cache | " + " | ".join(f"{t:.2f} s" for t in warm) + " |",
     ]
     report("throughput", "\n".join(lines), args.readme)
 

@@ -463,6 +463,84 @@ def rg_decimate(energy, ext, periodic):
     return gamma[:done], removed[:done], removed_max[:done], into[:done], shift[:done]
 
 
+@njit(cache=True, inline="always")
+def _bond_before(f1, k1, f2, k2):
+    """The decimation order of bonds: smaller barrier first, ties by left extremum."""
+    return f1 < f2 or (f1 == f2 and k1 < k2)
+
+
+@njit(cache=True)
+def rg_decimate_line(energy, ext):
+    """The decimation between reflecting walls in one left-to-right pass (no heap).
+
+    A bond smaller (in ``_bond_before`` order) than both its neighbours is decimated
+    by the global-order rule too, with the same two extrema and barrier: merged bonds
+    only grow (F1 - F2 + F3 >= max(F1, F3)), so it stays smaller than its neighbours
+    until its turn. The stack keeps the surviving extrema, whose bonds decrease from
+    the bottom (the left wall is an infinite bond); each new extremum can make the
+    bond below the top one a local minimum, and so can each decimation. At the right
+    wall the rest is decimated from the top.
+
+    Returns, in this pass's order: barrier, left extremum (the tie key), and the
+    indices in ``ext`` of the removed minimum and maximum.
+    """
+    k_total = ext.size
+    stack = np.empty(k_total, dtype=np.int64)
+    gamma = np.empty(k_total // 2)
+    left_key = np.empty(k_total // 2, dtype=np.int64)
+    rmin = np.empty(k_total // 2, dtype=np.int64)
+    rmax = np.empty(k_total // 2, dtype=np.int64)
+    top, done = 0, 0
+    for i in range(k_total + 1):
+        if i < k_total:
+            stack[top] = i
+            top += 1
+        while top >= 2:
+            u, v = stack[top - 2], stack[top - 1]
+            if i < k_total:  # the bond (u, v) must precede its right neighbour ...
+                if top < 3:
+                    break
+                u, v, w = stack[top - 3], stack[top - 2], stack[top - 1]
+                f = abs(energy[ext[v]] - energy[ext[u]])
+                if not _bond_before(f, u, abs(energy[ext[w]] - energy[ext[v]]), v):
+                    break
+                if top >= 4:  # ... and its left neighbour
+                    t = stack[top - 4]
+                    if not _bond_before(f, u, abs(energy[ext[u]] - energy[ext[t]]), t):
+                        break
+                stack[top - 3] = w
+            else:  # the right wall: the top bond is the smallest
+                f = abs(energy[ext[v]] - energy[ext[u]])
+            gamma[done], left_key[done] = f, u
+            rmin[done], rmax[done] = (u, v) if energy[ext[u]] < energy[ext[v]] else (v, u)
+            done += 1
+            top -= 2
+    return gamma[:done], left_key[:done], rmin[:done], rmax[:done]
+
+
+@njit(cache=True)
+def rg_join_line(ext, order, rmin, rmax):
+    """Sites of the removed extrema in decimation ``order``, and where each removed
+    minimum goes: the bottom, at that moment, of the valley beyond its maximum (the
+    root of the original neighbour there among the minima already removed)."""
+    parent = np.arange(ext.size)
+    removed = np.empty(order.size, dtype=np.int64)
+    removed_max = np.empty(order.size, dtype=np.int64)
+    into = np.empty(order.size, dtype=np.int64)
+    for j in range(order.size):
+        m, mx = rmin[order[j]], rmax[order[j]]
+        beyond = mx + 1 if m < mx else mx - 1  # the maximum's original neighbour away from m
+        root = beyond
+        while parent[root] != root:
+            root = parent[root]
+        node = beyond
+        while parent[node] != root and node != root:  # compress the path
+            parent[node], node = root, parent[node]
+        parent[m] = root
+        removed[j], removed_max[j], into[j] = ext[m], ext[mx], ext[root]
+    return removed, removed_max, into
+
+
 @njit(cache=True)
 def rg_bottoms(n_sites, gamma, removed, into, shift, basins, sample_gammas, out):
     """Valley bottoms of walkers at every sample scale, as unwrapped positions.

@@ -17,7 +17,7 @@ from ._progress import progress_bar
 from .results import build_dataset, combine_realizations, merge_blocks
 from .scene import Scene
 
-__all__ = ["run", "ENGINES", "choose_engine", "resting_acceptance", "EXACT_BUDGET", "REJECTION_FREE_BELOW"]
+__all__ = ["run", "ENGINES", "ENGINE_CHOICES", "choose_engine", "resting_acceptance", "EXACT_BUDGET", "REJECTION_FREE_BELOW"]
 
 log = logging.getLogger(__name__)
 
@@ -297,7 +297,7 @@ ENGINES = {
 #: Acceptance at rest (``resting_acceptance``) below which "auto" samples with holding
 #: times: the measured crossover of the two samplers' wall times on a Sinai landscape
 #: (``benchmarks/throughput.py``).
-REJECTION_FREE_BELOW = 0.25
+REJECTION_FREE_BELOW = 0.2
 #: Largest exact propagation (site-updates) "auto" chooses: a few seconds.
 EXACT_BUDGET = 2 * 10**9
 
@@ -337,6 +337,10 @@ def choose_engine(scene: Scene) -> tuple[str, str]:
         return "rejection_free", (f"{why_not}; acceptance at rest {acceptance:.3g} < {REJECTION_FREE_BELOW}: "
                                   f"holding times skip the rejected proposals")
     return "metropolis", f"{why_not}; acceptance at rest {acceptance:.3g} >= {REJECTION_FREE_BELOW}"
+
+
+#: What ``engine=`` accepts: "auto" or an engine's name.
+ENGINE_CHOICES = ("auto",) + tuple(ENGINES)
 
 
 def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = None,
@@ -396,7 +400,7 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a montecarlo.Scene, got {type(scene).__name__}")
-    check_choice("engine", engine, ("auto",) + tuple(ENGINES))
+    check_choice("engine", engine, ENGINE_CHOICES)
     options = {}
     if engine == "rg":
         from .rg import DEFAULT_LOG_T0

@@ -70,7 +70,13 @@ def decimate(landscape: Landscape) -> Decimation:
     _check(landscape)
     periodic = landscape.boundary == "periodic"
     ext = _kernels.rg_extrema(landscape.energy, periodic)
-    gamma, rmin, rmax, into, shift = _kernels.rg_decimate(landscape.energy, ext, periodic)
+    if periodic:  # a ring has no wall to start a pass from: the min-heap in global order
+        gamma, rmin, rmax, into, shift = _kernels.rg_decimate(landscape.energy, ext, periodic)
+    else:  # one pass, then the global order (a sort) and the joins (~5x faster)
+        gamma, key, imin, imax = _kernels.rg_decimate_line(landscape.energy, ext)
+        order = np.lexsort((key, gamma))
+        rmin, rmax, into = _kernels.rg_join_line(ext, order, imin, imax)
+        gamma, shift = gamma[order], into - rmin
     return Decimation(landscape.n_sites, ext, gamma, rmin, rmax, into, shift)
 
 

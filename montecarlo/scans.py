@@ -29,7 +29,7 @@ from landscape import __version__
 from landscape.checks import check_integer
 
 from ._progress import progress_bar
-from .engines import ENGINES, run
+from .engines import ENGINE_CHOICES, run
 
 __all__ = ["scan", "SCAN_FIELDS"]
 
@@ -174,8 +174,8 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     ('temperature', 'tap')
     """
     _check_grid(scene, grid)
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    if engine not in ENGINE_CHOICES:
+        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINE_CHOICES))}, got {engine!r}")
     names = list(grid)
     values = [[v.item() if hasattr(v, "item") else v for v in grid[n]] for n in names]
     points = [dict(zip(names, combo)) for combo in itertools.product(*values)]

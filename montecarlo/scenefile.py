@@ -20,7 +20,7 @@ import numpy as np
 
 import landscape as _landscape
 
-from .engines import ENGINES
+from .engines import ENGINE_CHOICES
 from .protocols import PROTOCOLS
 from .scene import Scene
 
@@ -83,6 +83,6 @@ def load_scene_file(path) -> tuple[Scene, dict]:
     fields = {k: doc[k] for k in ("walkers", "start", "observables", "samples", "seed", "realizations") if k in doc}
     scene = Scene(landscape=ls, protocol=protocol, **fields)
     engine = doc.get("engine", "metropolis")
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    if engine not in ENGINE_CHOICES:
+        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINE_CHOICES))}, got {engine!r}")
     return scene, {"engine": engine, "grid": grid}

@@ -16,10 +16,11 @@ import naive
 LATTICE_SHIFT = 2 * 0.5826
 
 
+@pytest.mark.parametrize("increments", ["gaussian", "binary"])  # binary: many equal barriers (tie order)
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
 @pytest.mark.parametrize("seed", range(4))
-def test_decimation_matches_brute_force(boundary, seed):
-    ls = landscape.sinai(300, boundary=boundary, seed=seed)
+def test_decimation_matches_brute_force(boundary, seed, increments):
+    ls = landscape.sinai(300, boundary=boundary, seed=seed, increments=increments)
     d = rg.decimate(ls)
     fast = list(zip(d.gamma, d.removed_min, d.removed_max, d.into, d.shift))
     assert fast == naive.rg_decimation(ls.energy, boundary)

@@ -84,7 +84,7 @@ def test_total_steps_must_fit_in_64_bits():
 
 
 def test_unknown_engine_lists_valid_ones():
-    with pytest.raises(ValueError, match="engine must be one of 'metropolis', 'rejection_free', 'rg', got 'gpu'"):
+    with pytest.raises(ValueError, match="engine must be one of 'auto', 'metropolis', 'rejection_free', 'exact', 'rg', got 'gpu'"):
         montecarlo.run(scene(), engine="gpu")
     with pytest.raises(TypeError, match="scene must be a montecarlo.Scene"):
         montecarlo.run({"walkers": 3})
