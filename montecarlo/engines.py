@@ -85,6 +85,7 @@ class _MetropolisStepper:
 
     def stage(self, ls, temperature, periodic):
         _kernels.metropolis_thresholds(ls.energy, temperature, periodic, self.thresh)
+        return _CHUNK_WALKER_STEPS  # walker-steps per call: every step costs a draw
 
     def advance(self, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
         _kernels.metropolis_advance(*walkers, self.thresh, periodic, taps, record, stage.steps_per_tap,
@@ -98,10 +99,14 @@ class _RejectionFreeStepper:
         self.log_stay = np.empty(ls.n_sites)
         self.right_thresh = np.empty(ls.n_sites, dtype=np.uint64)
         self.wait = np.empty(walkers)
+        self.basins = _basin_weights(ls)
 
     def stage(self, ls, temperature, periodic):
         _kernels.rejection_free_tables(ls.energy, temperature, periodic, self.log_stay, self.right_thresh)
         self.wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
+        # walker-steps per call: the work is one draw per move, about acceptance x steps
+        acceptance = self.basins @ -np.expm1(self.log_stay)
+        return int(min(_CHUNK_WALKER_STEPS / max(acceptance, 1e-9), 2.0**62))
 
     def advance(self, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
         positions, winding, state = walkers
@@ -173,11 +178,9 @@ def _run_sampler(stepper_class, name):
         total = scene.walkers * sum(sum(taps) * stage.steps_per_tap for stage, taps, _ in plan)
         with progress_bar(total, name, progress) as bar:
             for stage, taps, record in plan:
-                stepper.stage(ls, stage.temperature, periodic)
-                # about 0.1 s of stepping per call, and never more than _MAX_CALLS calls per
-                # stage (rejection-free runs of 1e12 steps cost far less than their steps)
-                max_taps = max(1, _CHUNK_WALKER_STEPS // (scene.walkers * stage.steps_per_tap),
-                               -(-stage.taps // _MAX_CALLS))
+                per_call = stepper.stage(ls, stage.temperature, periodic)
+                # about 0.1 s of work per call, and never more than _MAX_CALLS calls per stage
+                max_taps = max(1, per_call // (scene.walkers * stage.steps_per_tap), -(-stage.taps // _MAX_CALLS))
                 for n, r in zip(*_chunked(taps, record, max_taps)):
                     stepper.advance((positions, winding, state), periodic, np.array([n], dtype=np.int64),
                                     np.array([r], dtype=np.int64), stage, ls, 1.0 / scale,
@@ -302,6 +305,15 @@ REJECTION_FREE_BELOW = 0.2
 EXACT_BUDGET = 2 * 10**9
 
 
+def _basin_weights(ls) -> np.ndarray:
+    """The share of sites whose zero-temperature descent ends at each site (the local
+    minima's basins; a local maximum counts half to each side)."""
+    n = ls.n_sites
+    via_left, via_right = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    _kernels.descent_targets(ls.energy, ls.boundary == "periodic", via_left, via_right)
+    return (np.bincount(via_left, minlength=n) + np.bincount(via_right, minlength=n)) / (2.0 * n)
+
+
 def resting_acceptance(scene: Scene, ls) -> float:
     """The acceptance of a walker at rest: the chance that a proposal is accepted at the
     local minima where the descent from a uniform start ends (each weighted by its basin),
@@ -309,9 +321,7 @@ def resting_acceptance(scene: Scene, ls) -> float:
     this is the acceptance that decides what rejections cost (about ``exp(-step / T)``
     on a Sinai landscape, while the plain site average stays near 1/2 at any T)."""
     n, periodic = ls.n_sites, ls.boundary == "periodic"
-    via_left, via_right = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-    _kernels.descent_targets(ls.energy, periodic, via_left, via_right)
-    basin = (np.bincount(via_left, minlength=n) + np.bincount(via_right, minlength=n)) / (2.0 * n)
+    basin = _basin_weights(ls)
     left, right = np.empty(n), np.empty(n)
     weighted, steps = 0.0, 0
     for stage in scene.protocol.stages():

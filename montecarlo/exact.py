@@ -34,16 +34,26 @@ the slow modes are never lost by cancellation.
 
 Measured (``tests/test_exact.py`` and ``benchmarks/time_vs_error.py``):
 
-- against the 50-digit matrix power on small landscapes the mean energy agrees to
-  a few 1e-15 (relative) from 32 to 1e12 steps;
-- against direct stepping on Sinai landscapes of 4096 and 1e4 sites at T = 0.3..1
-  (far from equilibrium, ``exp(dV / T)`` beyond 1e100) to about 1e-13 in the mean
-  energy and 1e-11 (relative) in every occupation above 1e-6.
+- against the 50-digit matrix power on small landscapes (16 to 24 sites, both
+  boundaries, T = 0.3 and 1) the mean energy agrees to 1e-14 (relative) from 1e5 to
+  1e12 steps, where float64 matrix powers have drifted to 1e-5;
+- against plain stepping (sums of non-negative terms) on Sinai landscapes of 1000,
+  4096 and 1e4 sites at T = 0.3 to 1, far from equilibrium with ``exp(dV / T)``
+  beyond 1e100, to 5e-13 (relative) in the mean energy and 3e-11 (relative) in
+  every site probability above 1e-6, out to 1.3e5 steps.
 
-The quadrature itself is accurate to about 1e-14 in the sum of the 12 terms, whose
-largest is ``e^{4.1} ~ 60`` times the result: a site probability far below ``1e-14``
-of the largest one is noise of that size (the engine clips the rare negative ones to
-0). An energy variance much smaller than ``1e-13 E^2`` is likewise not resolved.
+Where it ends: on a nearly bipartite chain (almost every proposal accepted, on an even
+ring or between walls, rejection chance delta) P has an eigenvalue near -1, the parity
+oscillation; squaring puts it next to 1 and its amplitude is computed to about
+``1e-16 / delta`` relative, not better (measured 5e-8 at delta = 1e-8, T = 1e8 on a
+10-site ring, against the 50-digit power: an absolute error of 2.5e-9 on
+probabilities of 0.1).
+
+The quadrature itself is accurate to about 1e-14 in the sum of its 12 terms, whose
+largest is ``e^{4.1} ~ 60`` times the result: a site probability far below 1e-14 of
+the largest one is noise of that size (the engine clips the rare negative ones to 0).
+The energy variance is the two-pass sum ``sum p (V - E)^2`` (no cancellation), so it
+inherits that error: about 1e-14 times the squared energy range at worst.
 
 With ``quench=True`` a tap is not a power of one tridiagonal matrix: the engine then
 propagates tap by tap (``steps_per_tap`` steps and the quench's descent map), exact but
@@ -125,6 +135,6 @@ def cost(scene) -> int:
 def memory_estimate(scene, threads: int) -> int:
     """Bytes the exact engine allocates: per-node sums, per-thread solves, samples."""
     n = scene.n_sites
-    per_thread = 5 * 16 * n
+    per_thread = 6 * 16 * n  # complex work vectors of one node (two more on a ring)
     occupation = 8 * n * len(scene.sample_taps) if "occupation" in scene.observables else 0
     return (_kernels.TALBOT_NODES // 2) * 8 * n + threads * per_thread + occupation + 8 * 8 * n

@@ -41,6 +41,22 @@ COMPACTION = [
         "montecarlo.plotting.plot_compaction(curves);\n"
         "curves.density.isel(tap=-1).to_series()"
     ),
+    new_markdown_cell(
+        "## No sampling noise: the exact engine\n"
+        "Engine `'exact'` propagates the walkers' site distribution (the master equation): the "
+        "ensemble curve itself, at a cost that does not grow with the taps, so 10^9 taps cost what "
+        "10^3 do. `engine='auto'` runs it whenever only energy, density or occupation are asked."
+    ),
+    new_code_cell(
+        "long = scene.replace(protocol=montecarlo.Tapping(temperature=1.0, taps=10**9), samples=60)\n"
+        "exact = montecarlo.run(long, engine='exact')\n"
+        "mc1 = curves.sel(temperature=1.0)\n"
+        "fig, ax = plt.subplots()\n"
+        "ax.plot(exact.tap[1:], exact.density[1:], label='exact (master equation)')\n"
+        "ax.plot(mc1.tap[1:], mc1.density[1:], '.', label=f'metropolis, {WALKERS} walkers')\n"
+        "ax.set(xscale='log', xlabel='taps', ylabel='density ν [1]', title='T = 1'); ax.legend()\n"
+        "montecarlo.run(scene, engine='auto').attrs['engine_reason']"
+    ),
     new_markdown_cell("## The log-linear law\nAt late times ν grows like (4/3) T ln t / (V_mean − V_min)."),
     new_code_cell(
         "late = curves.density.sel(tap=slice(100, None))\n"

@@ -103,3 +103,23 @@ def test_zero_temperature_stops_at_the_descent_minimum(engine):
     on_slope = ~((v[start] > left) & (v[start] > right))  # a local maximum may roll either way
     descent = rg.descend_sites(ls, start[on_slope])  # deterministic away from maxima
     np.testing.assert_array_equal(end[on_slope], descent)
+
+
+@pytest.mark.slow
+def test_a_hundred_million_sites_within_memory():
+    """A 1e8-site landscape (800 MB of energies) is generated and sampled within a
+    bounded memory, and the exact engine, whose solves would need ~30 GB there,
+    refuses before it starts instead of exhausting the machine."""
+    import resource
+
+    ls = landscape.sinai(10**8, seed=11)
+    scene = Scene(landscape=ls, walkers=10_000, seed=1, protocol=Tapping(temperature=1.0, taps=1000))
+    for engine in SAMPLERS:
+        ds = montecarlo.run(scene, engine=engine)
+        assert np.isfinite(ds.density).all() and ds.density[-1] > ds.density[0]
+    # peak resident memory: the landscape, its acceptance tables (16 B/site) and copies
+    # made while generating it; 6 GB leaves room for the interpreter and numba
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kB
+    assert peak < 6 * 2**30, f"peak resident memory {peak / 2**30:.1f} GiB"
+    with pytest.raises(ValueError, match="engine 'exact' on this scene needs about"):
+        montecarlo.run(scene, engine="exact")
