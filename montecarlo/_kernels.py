@@ -620,24 +620,29 @@ def move_probabilities(energy, temperature, periodic, left, right):
                 right[x] = p
 
 
+@njit(cache=True, inline="always")
+def _step_once(src, dst, left, right, periodic):
+    """``dst = src P``: sums of non-negative terms, so no cancellation."""
+    n = src.size
+    for y in range(n):
+        s = src[y] * ((0.5 - left[y]) + (0.5 - right[y]))
+        if y > 0:
+            s += src[y - 1] * right[y - 1]
+        elif periodic:
+            s += src[n - 1] * right[n - 1]
+        if y < n - 1:
+            s += src[y + 1] * left[y + 1]
+        elif periodic:
+            s += src[0] * left[0]
+        dst[y] = s
+
+
 @njit(cache=True)
 def step_distribution(p, left, right, periodic, steps, out):
-    """``out = p P^steps`` by plain steps (sums of non-negative terms: no cancellation)."""
-    n = p.size
-    src = p.copy()
-    dst = np.empty(n)
+    """``out = p P^steps`` by plain steps."""
+    src, dst = p.copy(), np.empty(p.size)
     for _ in range(steps):
-        for y in range(n):
-            s = src[y] * ((0.5 - left[y]) + (0.5 - right[y]))
-            if y > 0:
-                s += src[y - 1] * right[y - 1]
-            elif periodic:
-                s += src[n - 1] * right[n - 1]
-            if y < n - 1:
-                s += src[y + 1] * left[y + 1]
-            elif periodic:
-                s += src[0] * left[0]
-            dst[y] = s
+        _step_once(src, dst, left, right, periodic)
         src, dst = dst, src
     out[:] = src
 
@@ -674,15 +679,17 @@ def descent_targets(energy, periodic, via_left, via_right):
 @njit(cache=True)
 def quenched_taps(p, left, right, periodic, steps_per_tap, via_left, via_right, taps, out):
     """``out = p (P^steps_per_tap R)^taps``, R the quench, tap by tap."""
-    q = p.copy()
-    moved = np.empty(p.size)
+    src, dst = p.copy(), np.empty(p.size)
     for _ in range(taps):
-        step_distribution(q, left, right, periodic, steps_per_tap, moved)
-        q[:] = 0.0
+        for _ in range(steps_per_tap):
+            _step_once(src, dst, left, right, periodic)
+            src, dst = dst, src
+        dst[:] = 0.0
         for x in range(p.size):
-            q[via_left[x]] += 0.5 * moved[x]
-            q[via_right[x]] += 0.5 * moved[x]
-    out[:] = q
+            dst[via_left[x]] += 0.5 * src[x]
+            dst[via_right[x]] += 0.5 * src[x]
+        src, dst = dst, src
+    out[:] = src
 
 
 @njit(cache=True)

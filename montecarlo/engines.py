@@ -301,8 +301,9 @@ ENGINES = {
 #: times: the measured crossover of the two samplers' wall times on a Sinai landscape
 #: (``benchmarks/throughput.py``).
 REJECTION_FREE_BELOW = 0.2
-#: Largest exact propagation (site-updates) "auto" chooses: a few seconds.
-EXACT_BUDGET = 2 * 10**9
+#: Largest exact propagation (site-updates) "auto" chooses: about 10 s of contour solves
+#: (4e7 site-updates/s measured on 2^20 sites), 3 s of quenched taps.
+EXACT_BUDGET = 4 * 10**8
 
 
 def _basin_weights(ls) -> np.ndarray:
