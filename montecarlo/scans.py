@@ -147,7 +147,10 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     scene : Scene
         The base scene; each point replaces the scanned fields.
     engine : str
-        Passed to :func:`montecarlo.run`.
+        Passed to :func:`montecarlo.run`. With "auto" each point chooses; when the
+        choices differ the attrs say ``engine="mixed"`` and list every point's
+        engine (``engine_by_point``) and reason (``engine_reason_by_point``) in
+        the grid's C order, as JSON.
     client : dask.distributed.Client, optional
         Run the points on this Dask cluster (the ``dask`` extra).
     workers : int, optional
@@ -259,4 +262,10 @@ def _combine(scene, names, values, datasets) -> xr.Dataset:
     out.attrs["scene"] = scene.to_json()
     out.attrs["seed_entropy"] = scene.to_dict()["seed_entropy"]
     out.attrs["scan_grid"] = json.dumps({n: v for n, v in zip(names, values)})
+    engines = [ds.attrs["engine"] for ds in datasets]
+    if len(set(engines)) > 1:  # engine "auto" chose per point: say which, in the grid's order
+        out.attrs["engine"] = "mixed"
+        out.attrs["engine_by_point"] = json.dumps(engines)
+    if "engine_reason" in datasets[0].attrs:
+        out.attrs["engine_reason_by_point"] = json.dumps([ds.attrs["engine_reason"] for ds in datasets])
     return out

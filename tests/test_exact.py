@@ -2,6 +2,8 @@
 (float64, and 50-digit mpmath where float64 powers lose digits), plain stepping, the
 Boltzmann distribution, and the zero-temperature descent."""
 
+import json
+
 import mpmath
 import numpy as np
 import pytest
@@ -232,6 +234,15 @@ def test_auto_picks_and_explains():
     # the choice is the engine's own result, not an approximation of it
     direct = montecarlo.run(_scene(ls, taps=100, temperature=0.05, observables=["msd"]), engine="rejection_free")
     np.testing.assert_array_equal(cold.msd.values, direct.msd.values)
+
+
+def test_auto_in_a_scan_records_each_points_choice():
+    ls = landscape.sinai(1000, seed=1)
+    ds = montecarlo.scan(_scene(ls, taps=100, observables=["msd"]), engine="auto", temperature=[0.05, 50.0],
+                         workers=1, progress=False)
+    assert ds.attrs["engine"] == "mixed"
+    assert json.loads(ds.attrs["engine_by_point"]) == ["rejection_free", "metropolis"]
+    assert len(json.loads(ds.attrs["engine_reason_by_point"])) == 2
 
 
 def test_resting_acceptance_matches_plain_average():
