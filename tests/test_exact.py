@@ -144,6 +144,27 @@ def test_matches_plain_stepping_far_from_equilibrium(boundary, temperature):
         np.testing.assert_allclose(ds.occupation.values[j], p, rtol=0, atol=1e-12)
 
 
+def test_ten_thousand_sites_against_vectorised_stepping():
+    ls = landscape.sinai(10_000, seed=3)  # spans ~200 in energy: exp(dV / T) ~ 1e170 at T = 0.5
+    temperature, steps = 0.5, [33, 2000, 2001]
+    ds = montecarlo.run(_scene(ls, taps=steps[-1], temperature=temperature, samples=[0] + steps,
+                               observables=["energy", "occupation"], walkers=1), engine="exact")
+    v = ls.energy
+    left, right = np.zeros(v.size), np.zeros(v.size)
+    left[1:] = 0.5 * np.exp(-np.maximum(v[:-1] - v[1:], 0.0) / temperature)
+    right[:-1] = 0.5 * np.exp(-np.maximum(v[1:] - v[:-1], 0.0) / temperature)
+    p, done = np.full(v.size, 1e-4), 0
+    for j, s in enumerate(steps, start=1):
+        for _ in range(s - done):
+            q = p * ((0.5 - left) + (0.5 - right))
+            q[1:] += p[:-1] * right[:-1]
+            q[:-1] += p[1:] * left[1:]
+            p = q
+        done = s
+        np.testing.assert_allclose(ds.energy.values[j], p @ v, rtol=1e-11)
+        np.testing.assert_allclose(ds.occupation.values[j], p, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
 def test_quenched_taps_match_matrix_power(boundary):
     ls = landscape.sinai(30, boundary=boundary, seed=3)
@@ -206,6 +227,9 @@ def test_huge_energies_stay_finite():
     energy = rng.choice([-1e300, 1e300, 3e299, 0.0], size=50)
     ls = landscape.Landscape(energy=energy)
     for temperature in (1e-8, 1.0, 1e300):
+        left, right = np.empty(50), np.empty(50)
+        montecarlo._kernels.move_probabilities(energy, temperature, False, left, right)
+        assert np.all((left >= 0) & (left <= 0.5) & (right >= 0) & (right <= 0.5))  # acceptance in [0, 1]
         scene = _scene(ls, taps=10**9, temperature=temperature, samples=[0, 5, 100, 10**9],
                        observables=["energy", "density", "occupation"], walkers=1)
         ds = montecarlo.run(scene, engine="exact")
