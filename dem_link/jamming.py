@@ -27,8 +27,8 @@ import xarray as xr
 from scipy.optimize import OptimizeWarning, curve_fit
 
 from landscape import __version__
+from landscape.checks import check_real
 
-from . import _validate as _v
 from .packing import Packing
 from .protocols import STAGE_UNLOAD, CyclicCompression
 from .simulation import run
@@ -84,7 +84,7 @@ def jamming_points(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHOLD) ->
     Example:
         >>> # hist = jamming_points(run(packing, CyclicCompression(...)).trace)
     """
-    threshold = _v.real("threshold", threshold, positive=True)
+    threshold = check_real("threshold", threshold, positive=True)
     cyc = trace["cycle"].values
     stage = trace["stage"].values
     phi = trace["phi"].values
@@ -133,7 +133,7 @@ def shear_jamming_strain(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHO
 
     Returns 0.0 when the packing is jammed at the start of the trace.
     """
-    threshold = _v.real("threshold", threshold, positive=True)
+    threshold = check_real("threshold", threshold, positive=True)
     return _crossing_up(trace["eps_d"].values, trace["p_star"].values, threshold)
 
 
@@ -293,7 +293,7 @@ def fit_shear_law(phi, eps_sj, *, phi_j0: float, fixed: dict | None = None) -> x
     fixed = dict(fixed or {})
     phi = np.asarray(phi, float)
     eps_sj = np.asarray(eps_sj, float)
-    phi_j0 = _v.real("phi_j0", phi_j0, positive=True)
+    phi_j0 = check_real("phi_j0", phi_j0, positive=True)
     lo_phi = float(np.nanmin(phi))
     bounds = {"phi_sj": (0.3, lo_phi - 1e-9), "eps_0": (1e-4, 10.0), "alpha": (0.1, 10.0)}
     p0 = {"phi_sj": lo_phi - 0.01, "eps_0": 0.1, "alpha": 1.37}

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from . import _validate as _v
+from landscape.checks import check_real
+
 
 #: Default time step = shortest contact duration / SAFETY_FACTOR (50 steps per
 #: contact of the two smallest spheres).
@@ -48,13 +49,13 @@ class Material:
 
     def __post_init__(self):
         set_ = object.__setattr__
-        set_(self, "mean_radius", _v.real("mean_radius", self.mean_radius, positive=True))
+        set_(self, "mean_radius", check_real("mean_radius", self.mean_radius, positive=True))
         set_(self, "polydispersity",
-             _v.real("polydispersity", self.polydispersity, minimum=1.0))
-        set_(self, "density", _v.real("density", self.density, positive=True))
-        set_(self, "k_n", _v.real("k_n", self.k_n, positive=True))
-        set_(self, "gamma_n", _v.real("gamma_n", self.gamma_n, nonneg=True))
-        set_(self, "gamma_b", _v.real("gamma_b", self.gamma_b, nonneg=True))
+             check_real("polydispersity", self.polydispersity, minimum=1.0))
+        set_(self, "density", check_real("density", self.density, positive=True))
+        set_(self, "k_n", check_real("k_n", self.k_n, positive=True))
+        set_(self, "gamma_n", check_real("gamma_n", self.gamma_n, nonnegative=True))
+        set_(self, "gamma_b", check_real("gamma_b", self.gamma_b, nonnegative=True))
         r = self.r_min
         m_red = 0.5 * self.mass(r)
         if self.gamma_n / (2 * m_red) >= math.sqrt(self.k_n / m_red):

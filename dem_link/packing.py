@@ -7,10 +7,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from landscape.checks import as_float_array, check_integer, check_real
 from landscape.seeding import as_seed_sequence
 
 from . import _kernels
-from . import _validate as _v
 from .material import Material
 
 #: Random sequential addition cannot place spheres much above this fraction.
@@ -59,26 +59,26 @@ class Packing:
         set_ = object.__setattr__
         if not isinstance(self.material, Material):
             raise TypeError(f"material must be a Material, got {type(self.material).__name__}")
-        radii = _v.array("radii", self.radii, (-1,), positive=True)
+        radii = as_float_array("radii", self.radii, shape=(-1,), positive=True)
         n = radii.shape[0]
         if n < 2:
             raise ValueError(f"radii must hold at least 2 spheres, got {n}")
-        box = _v.array("box", self.box, (3,), positive=True)
-        pos = np.array(_v.array("positions", self.positions, (n, 3)))
+        box = as_float_array("box", self.box, shape=(3,), positive=True)
+        pos = np.array(as_float_array("positions", self.positions, shape=(n, 3)))
         pos = pos - box * np.floor(pos / box)
         pos[pos >= box] = 0.0
         pos.setflags(write=False)
         vel = (np.zeros((n, 3)) if self.velocities is None
-               else _v.array("velocities", self.velocities, (n, 3)))
+               else as_float_array("velocities", self.velocities, shape=(n, 3)))
         if self.forces is not None:
-            set_(self, "forces", _v.array("forces", self.forces, (n, 3)))
+            set_(self, "forces", as_float_array("forces", self.forces, shape=(n, 3)))
         vel.setflags(write=False)
         set_(self, "radii", radii)
         set_(self, "box", box)
         set_(self, "positions", pos)
         set_(self, "velocities", vel)
-        set_(self, "step", _v.integer("step", self.step, minimum=0))
-        set_(self, "time", _v.real("time", self.time, nonneg=True))
+        set_(self, "step", check_integer("step", self.step, minimum=0))
+        set_(self, "time", check_real("time", self.time, nonnegative=True))
         if not isinstance(self.seed, str):
             raise TypeError(f"seed must be a str (the seed's entropy), got {self.seed!r}")
 
@@ -126,8 +126,8 @@ def random_packing(*, n: int, phi: float, material: Material | None = None,
         >>> round(p.phi, 6)
         0.3
     """
-    n = _v.integer("n", n, minimum=2)
-    phi = _v.real("phi", phi, positive=True)
+    n = check_integer("n", n, minimum=2)
+    phi = check_real("phi", phi, positive=True)
     if phi > PHI_PLACE_MAX:
         raise ValueError(f"phi must be <= {PHI_PLACE_MAX} to place spheres at random "
                          f"without overlap, got {phi!r}; start lower and compress")

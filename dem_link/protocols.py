@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from . import _validate as _v
+from landscape.checks import check_integer, check_real
+
 
 STAGES = {0: "load", 1: "unload", 2: "shear", 3: "strain"}
 STAGE_LOAD, STAGE_UNLOAD, STAGE_SHEAR, STAGE_STRAIN = 0, 1, 2, 3
@@ -70,14 +71,14 @@ class CyclicCompression:
     def __post_init__(self):
         set_ = object.__setattr__
         if self.unload_strain_rate is not None:
-            set_(self, "unload_strain_rate", _v.real("unload_strain_rate",
+            set_(self, "unload_strain_rate", check_real("unload_strain_rate",
                                                      self.unload_strain_rate, positive=True))
-        set_(self, "phi_min", _v.real("phi_min", self.phi_min, positive=True, maximum=1.0))
-        set_(self, "phi_max", _v.real("phi_max", self.phi_max, positive=True, maximum=1.0))
+        set_(self, "phi_min", check_real("phi_min", self.phi_min, positive=True, maximum=1.0))
+        set_(self, "phi_max", check_real("phi_max", self.phi_max, positive=True, maximum=1.0))
         if not self.phi_max > self.phi_min:
             raise ValueError(f"phi_max must be > phi_min={self.phi_min}, got {self.phi_max}")
-        set_(self, "cycles", _v.integer("cycles", self.cycles, minimum=1))
-        set_(self, "strain_rate", _v.real("strain_rate", self.strain_rate, positive=True))
+        set_(self, "cycles", check_integer("cycles", self.cycles, minimum=1))
+        set_(self, "strain_rate", check_real("strain_rate", self.strain_rate, positive=True))
 
     def segments(self, phi0: float, dt: float) -> list[Segment]:
         """Segments for a packing at volume fraction ``phi0`` and step ``dt`` [s]."""
@@ -114,8 +115,8 @@ class DeviatoricShear:
 
     def __post_init__(self):
         set_ = object.__setattr__
-        set_(self, "strain_rate", _v.real("strain_rate", self.strain_rate, positive=True))
-        set_(self, "max_strain", _v.real("max_strain", self.max_strain, positive=True))
+        set_(self, "strain_rate", check_real("strain_rate", self.strain_rate, positive=True))
+        set_(self, "max_strain", check_real("max_strain", self.max_strain, positive=True))
 
     def segments(self, phi0: float, dt: float) -> list[Segment]:
         e = self.strain_rate / math.sqrt(3.0)
@@ -146,8 +147,8 @@ class DiagonalStrain:
             raise TypeError(f"rates must be a sequence of 3 real numbers, got {self.rates!r}") from None
         if len(rates) != 3:
             raise ValueError(f"rates must have 3 entries, got {len(rates)}")
-        set_(self, "rates", tuple(_v.real(f"rates[{i}]", r) for i, r in enumerate(rates)))
-        set_(self, "duration", _v.real("duration", self.duration, positive=True))
+        set_(self, "rates", tuple(check_real(f"rates[{i}]", r) for i, r in enumerate(rates)))
+        set_(self, "duration", check_real("duration", self.duration, positive=True))
 
     def segments(self, phi0: float, dt: float) -> list[Segment]:
         return [Segment(self.rates, max(1, int(round(self.duration / dt))), 0, STAGE_STRAIN)]

@@ -19,9 +19,9 @@ import numpy as np
 import xarray as xr
 
 from landscape import __version__
+from landscape.checks import check_integer, check_real
 
 from . import _kernels
-from . import _validate as _v
 from .material import Material
 from .packing import Packing, volume_fraction
 from .protocols import STAGES, protocol_from_dict
@@ -91,7 +91,7 @@ class Simulation:
         bound = mat.stability_bound()
         if dt is None:
             dt = mat.default_time_step()
-        dt = _v.real("dt", dt, positive=True)
+        dt = check_real("dt", dt, positive=True)
         if dt > bound and not allow_unstable:
             raise ValueError(
                 f"dt={dt:.4g} s is above the stability bound {bound:.4g} s of velocity "
@@ -99,7 +99,7 @@ class Simulation:
                 f"the default is {mat.default_time_step():.4g} s")
         self.dt = dt
         r_min = float(packing.radii.min())
-        skin = SKIN_FRACTION * r_min if skin is None else _v.real("skin", skin, positive=True)
+        skin = SKIN_FRACTION * r_min if skin is None else check_real("skin", skin, positive=True)
         self.skin = skin
         self.rc_max = 2.0 * float(packing.radii.max()) + skin
         if packing.box.min() < 2.0 * self.rc_max:
@@ -204,10 +204,10 @@ class Simulation:
         NaN or exploding velocities, ``RuntimeError`` when the box shrinks
         below twice the neighbour cutoff.
         """
-        n_steps = _v.integer("n_steps", n_steps, minimum=0)
+        n_steps = check_integer("n_steps", n_steps, minimum=0)
         if n_steps == 0:
             return
-        rates = np.array([_v.real(f"rates[{i}]", r) for i, r in enumerate(rates)])
+        rates = np.array([check_real(f"rates[{i}]", r) for i, r in enumerate(rates)])
         grow = np.exp(rates * self.dt)
         saved = self.get_state()
         mat = self.material
@@ -512,11 +512,11 @@ def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: in
     """
     if not hasattr(protocol, "segments") or not hasattr(protocol, "to_dict"):
         raise TypeError(f"protocol must be a protocol object, got {type(protocol).__name__}")
-    sample_every = _v.integer("sample_every", sample_every, minimum=1)
+    sample_every = check_integer("sample_every", sample_every, minimum=1)
     if max_steps is not None:
-        max_steps = _v.integer("max_steps", max_steps, minimum=0)
+        max_steps = check_integer("max_steps", max_steps, minimum=0)
     if checkpoint_every_s is not None:
-        checkpoint_every_s = _v.real("checkpoint_every_s", checkpoint_every_s, positive=True)
+        checkpoint_every_s = check_real("checkpoint_every_s", checkpoint_every_s, positive=True)
     sim = Simulation(packing, dt=dt, skin=skin, allow_unstable=allow_unstable)
     segments = protocol.segments(sim.phi, sim.dt)
     runner = _Runner(sim, protocol, {"sample_every": sample_every}, segments)
@@ -570,10 +570,10 @@ def prepare(packing: Packing, *, phi: float, strain_rate: float | None = None,
         >>> round(p.phi, 3)
         0.5
     """
-    phi = _v.real("phi", phi, positive=True, maximum=1.0)
-    relax_steps = _v.integer("relax_steps", relax_steps, minimum=0)
+    phi = check_real("phi", phi, positive=True, maximum=1.0)
+    relax_steps = check_integer("relax_steps", relax_steps, minimum=0)
     sim = Simulation(packing, dt=dt)
-    rate = 2e-5 / sim.dt if strain_rate is None else _v.real("strain_rate", strain_rate,
+    rate = 2e-5 / sim.dt if strain_rate is None else check_real("strain_rate", strain_rate,
                                                                positive=True)
     ev = math.log(sim.phi / phi)  # ln V_target/V_now
     n = int(round(abs(ev) / (rate * sim.dt)))

@@ -47,9 +47,12 @@ def check_real(
     *,
     positive: bool = False,
     nonnegative: bool = False,
+    minimum: float | None = None,
+    maximum: float | None = None,
     allow_inf: bool = False,
 ) -> float:
-    """Return ``value`` as a ``float`` after checking it is a finite real number.
+    """Return ``value`` as a ``float`` after checking it is a finite real number
+    (within ``minimum`` and ``maximum``, inclusive, when given).
 
     >>> check_real("temperature", 0.5, positive=True)
     0.5
@@ -65,6 +68,10 @@ def check_real(
         raise ValueError(f"{name} must be > 0, got {value}")
     if nonnegative and not value >= 0:
         raise ValueError(f"{name} must be >= 0, got {value}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name} must be <= {maximum}, got {value}")
     return value
 
 
@@ -116,14 +123,17 @@ def check_memory(name: str, needed_bytes: float, *, fraction: float = 0.8) -> No
         )
 
 
-def as_float_array(name: str, values, *, ndim: int = 1, min_size: int = 1) -> np.ndarray:
-    """A read-only float64 copy of ``values``, checked for shape and finiteness."""
+def as_float_array(name: str, values, *, shape: tuple = (-1,), min_size: int = 1,
+                   positive: bool = False) -> np.ndarray:
+    """A read-only float64 copy of ``values``, checked for ``shape`` (-1: any length),
+    size, finiteness and, with ``positive``, sign."""
     try:
         array = np.array(values, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise TypeError(f"{name} must be an array of real numbers: {exc}") from None
-    if array.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-D, got an array of shape {array.shape}")
+    if array.ndim != len(shape) or any(want not in (-1, got) for want, got in zip(shape, array.shape)):
+        raise ValueError(f"{name} must have shape {shape} ({len(shape)}-D; -1: any length), "
+                         f"got an array of shape {array.shape}")
     if array.size < min_size:
         raise ValueError(f"{name} must hold at least {min_size} values, got {array.size}")
     bad = ~np.isfinite(array)
@@ -133,5 +143,7 @@ def as_float_array(name: str, values, *, ndim: int = 1, min_size: int = 1) -> np
             f"{name} must be finite everywhere, got {array.ravel()[first]} at index {first} "
             f"({int(bad.sum())} non-finite values)"
         )
+    if positive and not np.all(array > 0):
+        raise ValueError(f"{name} must be > 0 everywhere, got minimum {array.min()}")
     array.setflags(write=False)
     return array

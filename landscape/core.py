@@ -56,7 +56,7 @@ class Landscape:
     recipe: dict | None = field(default=None, repr=False)
 
     def __post_init__(self):
-        energy = as_float_array("energy", self.energy, ndim=1, min_size=2)
+        energy = as_float_array("energy", self.energy, min_size=2)
         object.__setattr__(self, "energy", energy)
         check_choice("boundary", self.boundary, BOUNDARIES)
         if self.recipe is not None and not isinstance(self.recipe, dict):

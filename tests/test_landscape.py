@@ -8,6 +8,7 @@ import xarray as xr
 
 import landscape
 from landscape import Landscape
+from landscape.checks import as_float_array, check_real
 
 
 def test_statistics_and_density():
@@ -123,3 +124,26 @@ def test_sinai_seeds():
 def test_sinai_bad_input(kwargs, error, words):
     with pytest.raises(error, match=words):
         landscape.sinai(**kwargs)
+
+
+@pytest.mark.parametrize("call, error, message", [
+    (lambda: check_real("phi", 1.5, maximum=1.0), ValueError, "phi must be <= 1.0, got 1.5"),
+    (lambda: check_real("polydispersity", 0.5, minimum=1.0), ValueError, "polydispersity must be >= 1.0, got 0.5"),
+    (lambda: check_real("gamma", -1.0, nonnegative=True), ValueError, "gamma must be >= 0, got -1.0"),
+    (lambda: check_real("dt", float("nan"), positive=True), ValueError, "dt must not be NaN"),
+    (lambda: check_real("dt", "1", positive=True), TypeError, "dt must be a real number"),
+    (lambda: as_float_array("positions", np.zeros((4, 2)), shape=(4, 3)), ValueError,
+     r"positions must have shape \(4, 3\) \(2-D; -1: any length\), got an array of shape \(4, 2\)"),
+    (lambda: as_float_array("radii", [1.0, 0.0], positive=True), ValueError, "radii must be > 0 everywhere"),
+    (lambda: as_float_array("radii", [[1.0]]), ValueError, "1-D"),
+])
+def test_checks_name_the_field_the_rule_and_the_value(call, error, message):
+    with pytest.raises(error, match=message):
+        call()
+
+
+def test_checks_pass_what_they_accept():
+    assert check_real("phi", 1.0, positive=True, maximum=1.0) == 1.0
+    a = as_float_array("box", [1, 2, 3], shape=(3,), positive=True)
+    assert a.dtype == np.float64 and not a.flags.writeable
+    assert as_float_array("positions", np.ones((5, 3)), shape=(-1, 3)).shape == (5, 3)
