@@ -685,9 +685,20 @@ def quenched_taps(p, left, right, periodic, steps_per_tap, via_left, via_right, 
             _step_once(src, dst, left, right, periodic)
             src, dst = dst, src
         dst[:] = 0.0
+        # a basin is a run of sites with one end site: sum the run, then add it once
+        end, run = -1, 0.0
         for x in range(p.size):
-            dst[via_left[x]] += 0.5 * src[x]
-            dst[via_right[x]] += 0.5 * src[x]
+            if via_left[x] == via_right[x]:  # all but the local maxima
+                if via_left[x] != end:
+                    if end >= 0:
+                        dst[end] += run
+                    end, run = via_left[x], 0.0
+                run += src[x]
+            else:
+                dst[via_left[x]] += 0.5 * src[x]
+                dst[via_right[x]] += 0.5 * src[x]
+        if end >= 0:
+            dst[end] += run
         src, dst = dst, src
     out[:] = src
 

@@ -302,7 +302,7 @@ ENGINES = {
 #: (``benchmarks/throughput.py``).
 REJECTION_FREE_BELOW = 0.2
 #: Largest exact propagation (site-updates) "auto" chooses: about 10 s of contour solves
-#: (4e7 site-updates/s measured on 2^20 sites), 3 s of quenched taps.
+#: (4e7 site-updates/s measured on 2^20 sites), 2 s of quenched taps.
 EXACT_BUDGET = 4 * 10**8
 
 

@@ -75,8 +75,8 @@ METHOD = ("direct steps below 32 steps, else Talbot contour integral (24 nodes) 
 
 #: Below this many steps the distribution is stepped directly (the contour needs m >= 16).
 DIRECT_STEPS = 32
-#: Largest tap-by-tap quench propagation (site-updates) the engine starts: about 10 min
-#: at the 1.5e8 site-updates/s measured on 1e4 sites.
+#: Largest tap-by-tap quench propagation (site-updates) the engine starts: about 8 min
+#: at the 2.1e8 site-updates/s measured on 1e4 sites.
 QUENCH_BUDGET = 10**11
 
 
