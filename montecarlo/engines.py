@@ -238,7 +238,7 @@ def _start_distribution(scene: Scene, n: int) -> np.ndarray:
     return np.bincount(scene.start, minlength=n) / scene.walkers
 
 
-def _check_exact(scene: Scene, ls) -> None:
+def _check_exact(scene: Scene) -> None:
     extra = [o for o in scene.observables if o not in EXACT_OBSERVABLES]
     if extra:
         raise ValueError(f"engine 'exact' returns ensemble means only ({', '.join(EXACT_OBSERVABLES)}); "
@@ -252,7 +252,7 @@ def _check_exact(scene: Scene, ls) -> None:
 
 def _run_exact(scene: Scene, ls, key, progress: bool):
     """The master equation: the site distribution, propagated (see ``montecarlo.exact``)."""
-    _check_exact(scene, ls)
+    _check_exact(scene)
     n = ls.n_sites
     scaled = ls.energy / ls.energy_scale
     plan, sample_steps = _segments(scene)

@@ -89,6 +89,7 @@ class Propagator:
         self.left, self.right = np.empty(n), np.empty(n)
         _kernels.move_probabilities(landscape.energy, temperature, self.periodic, self.left, self.right)
         self._energy = landscape.energy
+        self._descent = None  # the quench's end sites, found on first use
 
     def steps(self, p: np.ndarray, steps: int) -> np.ndarray:
         """``p P^steps``."""
@@ -107,12 +108,12 @@ class Propagator:
 
     def quenched_taps(self, p: np.ndarray, taps: int, steps_per_tap: int) -> np.ndarray:
         """``p (P^steps_per_tap R)^taps`` with R the zero-temperature descent."""
-        n = p.size
-        via_left, via_right = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-        _kernels.descent_targets(self._energy, self.periodic, via_left, via_right)
+        if self._descent is None:
+            n = p.size
+            self._descent = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+            _kernels.descent_targets(self._energy, self.periodic, *self._descent)
         out = np.empty_like(p)
-        _kernels.quenched_taps(p, self.left, self.right, self.periodic, steps_per_tap, via_left, via_right,
-                               taps, out)
+        _kernels.quenched_taps(p, self.left, self.right, self.periodic, steps_per_tap, *self._descent, taps, out)
         return out
 
 
