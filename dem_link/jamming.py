@@ -27,7 +27,7 @@ import xarray as xr
 from scipy.optimize import OptimizeWarning, curve_fit
 
 from landscape import __version__
-from landscape.checks import check_real
+from _mesocompaction.checks import check_real
 
 from .packing import Packing
 from .protocols import STAGE_UNLOAD, CyclicCompression

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from landscape.checks import check_real
+from _mesocompaction.checks import check_real
 
 
 #: Default time step = shortest contact duration / SAFETY_FACTOR (50 steps per

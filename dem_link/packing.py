@@ -7,8 +7,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from landscape.checks import as_float_array, check_integer, check_real
-from landscape.seeding import as_seed_sequence
+from _mesocompaction.checks import as_float_array, check_integer, check_real
+from _mesocompaction.seeding import as_seed_sequence
 
 from . import _kernels
 from .material import Material

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from landscape.checks import check_integer, check_real
+from _mesocompaction.checks import check_integer, check_real
 
 
 STAGES = {0: "load", 1: "unload", 2: "shear", 3: "strain"}

@@ -19,7 +19,7 @@ import numpy as np
 import xarray as xr
 
 from landscape import __version__
-from landscape.checks import check_integer, check_real
+from _mesocompaction.checks import check_integer, check_real
 
 from . import _kernels
 from .material import Material

@@ -6,16 +6,11 @@
 0.0
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from _mesocompaction import __version__
 
 from .core import BOUNDARIES, ENERGY_UNITS, Landscape
 from .generators import INCREMENTS, sinai
 from .random_fields import gaussian_field, traps
 from .recipes import GENERATORS, Recipe
-
-try:
-    __version__ = version("mesocompaction")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0+unknown"
 
 __all__ = ["Landscape", "Recipe", "GENERATORS", "sinai", "traps", "gaussian_field", "BOUNDARIES", "INCREMENTS", "ENERGY_UNITS", "__version__"]

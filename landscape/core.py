@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from .checks import as_float_array, check_choice
+from _mesocompaction.checks import as_float_array, check_choice
 
 __all__ = ["Landscape", "BOUNDARIES", "ENERGY_UNITS"]
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .checks import check_choice, check_integer, check_memory, check_real
+from _mesocompaction.checks import check_choice, check_integer, check_memory, check_real
 from .core import BOUNDARIES, Landscape
-from .seeding import as_seed_sequence, seed_entropy
+from _mesocompaction.seeding import as_seed_sequence, seed_entropy
 
 __all__ = ["sinai", "INCREMENTS"]
 

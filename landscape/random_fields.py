@@ -12,9 +12,9 @@ import math
 import numpy as np
 from scipy.fft import next_fast_len
 
-from .checks import check_choice, check_integer, check_memory, check_real
+from _mesocompaction.checks import check_choice, check_integer, check_memory, check_real
 from .core import BOUNDARIES, Landscape
-from .seeding import as_seed_sequence, seed_entropy
+from _mesocompaction.seeding import as_seed_sequence, seed_entropy
 
 __all__ = ["traps", "gaussian_field"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import inspect
 from dataclasses import dataclass, field
 
-from .checks import check_choice, check_integer, check_memory
+from _mesocompaction.checks import check_choice, check_integer, check_memory
 from .core import Landscape
 from .generators import sinai
 from .random_fields import gaussian_field, traps

@@ -9,11 +9,11 @@ import numpy as np
 import xarray as xr
 
 from landscape import Landscape
-from landscape.checks import check_choice, check_memory, check_real
-from landscape.seeding import child_key
+from _mesocompaction.checks import check_choice, check_memory, check_real
+from _mesocompaction.seeding import child_key
 
 from . import _kernels, exact
-from ._progress import progress_bar
+from _mesocompaction.progress import progress_bar
 from .results import build_dataset, combine_realizations, merge_blocks
 from .scene import Scene
 

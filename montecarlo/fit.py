@@ -38,7 +38,7 @@ import xarray as xr
 from scipy.optimize import OptimizeWarning, curve_fit
 
 from landscape import __version__
-from landscape.checks import check_real
+from _mesocompaction.checks import check_real
 
 __all__ = ["Law", "LAWS", "fit_law", "knight", "kww", "loglinear"]
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from landscape.checks import check_integer, check_real
+from _mesocompaction.checks import check_integer, check_real
 
 __all__ = ["Stage", "Tapping", "Annealing", "Jump", "Schedule", "PROTOCOLS"]
 

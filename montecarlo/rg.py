@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from landscape import Landscape
-from landscape.seeding import as_seed_sequence, child_key
+from _mesocompaction.seeding import as_seed_sequence, child_key
 
 from . import _kernels
 

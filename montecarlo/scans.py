@@ -26,9 +26,9 @@ import numpy as np
 import xarray as xr
 
 from landscape import __version__
-from landscape.checks import check_integer
+from _mesocompaction.checks import check_integer
 
-from ._progress import progress_bar
+from _mesocompaction.progress import progress_bar
 from .engines import ENGINE_CHOICES, run
 
 __all__ = ["scan", "SCAN_FIELDS"]

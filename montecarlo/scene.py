@@ -9,8 +9,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from landscape import Landscape, Recipe
-from landscape.checks import check_integer, check_memory
-from landscape.seeding import as_seed_sequence, seed_entropy
+from _mesocompaction.checks import check_integer, check_memory
+from _mesocompaction.seeding import as_seed_sequence, seed_entropy
 
 from ._kernels import BLOCK
 from .protocols import Tapping

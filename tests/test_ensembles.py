@@ -47,7 +47,7 @@ def test_a_realization_is_the_run_on_its_landscape():
     ls = landscape.sinai(500, step=1.0, seed=seq)
     np.testing.assert_array_equal(ds.v_min.values[1], ls.v_min)
     from montecarlo import engines
-    from landscape.seeding import child_key
+    from _mesocompaction.seeding import child_key
 
     single = engines._run_on(scene, ls, child_key(scene.seed, 1, 1), "metropolis", False)
     np.testing.assert_array_equal(ds.positions.values[1], single.positions.values)

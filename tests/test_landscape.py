@@ -8,7 +8,7 @@ import xarray as xr
 
 import landscape
 from landscape import Landscape
-from landscape.checks import as_float_array, check_real
+from _mesocompaction.checks import as_float_array, check_real
 
 
 def test_statistics_and_density():

@@ -10,7 +10,7 @@ import xarray as xr
 import landscape
 import montecarlo
 from landscape import Landscape
-from landscape.seeding import child_key
+from _mesocompaction.seeding import child_key
 from montecarlo import Scene, Tapping, engines
 
 import naive

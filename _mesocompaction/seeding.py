@@ -12,7 +12,12 @@ import numbers
 
 import numpy as np
 
-__all__ = ["as_seed_sequence", "seed_entropy", "child_key"]
+__all__ = ["STREAMS", "as_seed_sequence", "seed_entropy", "child_key", "child_seed", "walker_key"]
+
+#: What each child stream of a scene's seed is for: the first word of its spawn-key path.
+#: Realization r builds its landscape from ("landscape", r) and seeds its walkers from
+#: ("walkers", r); the walkers of a scene with one fixed landscape use the seed itself.
+STREAMS = {"landscape": 0, "walkers": 1}
 
 
 def as_seed_sequence(seed, *, name: str = "seed") -> np.random.SeedSequence:
@@ -42,6 +47,21 @@ def seed_entropy(seq: np.random.SeedSequence) -> str:
     if seq.spawn_key:
         return f"{seq.entropy}:{'/'.join(str(k) for k in seq.spawn_key)}"
     return str(seq.entropy)
+
+
+def child_seed(seq: np.random.SeedSequence, stream: str, *index: int) -> np.random.SeedSequence:
+    """The child of ``seq`` for ``stream`` (a name in ``STREAMS``) and ``index``.
+
+    >>> child_seed(np.random.SeedSequence(3), "landscape", 2).spawn_key
+    (0, 2)
+    """
+    path = (STREAMS[stream],) + tuple(int(i) for i in index)
+    return np.random.SeedSequence(seq.entropy, spawn_key=tuple(seq.spawn_key) + path)
+
+
+def walker_key(seq: np.random.SeedSequence, realization: int | None = None) -> np.ndarray:
+    """The key words of the walkers' streams: of the scene itself, or of a realization."""
+    return child_key(seq) if realization is None else child_key(seq, STREAMS["walkers"], realization)
 
 
 def child_key(seq: np.random.SeedSequence, *path: int) -> np.ndarray:
