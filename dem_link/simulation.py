@@ -7,6 +7,7 @@ checkpoints; :func:`resume` continues a checkpointed run bit-for-bit.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -48,6 +49,24 @@ CHECKPOINT_VERSION = 1
 #: too small to pay for the parallel regions (and on a busy machine waiting
 #: threads make it much slower). Results do not depend on the thread count.
 PARALLEL_MIN_N = 1000
+
+
+@contextlib.contextmanager
+def _kernel_threads(n_spheres: int):
+    """One numba thread inside the block for fewer than :data:`PARALLEL_MIN_N` spheres.
+
+    ``numba.set_num_threads`` is a setting of the calling thread, not of the
+    kernels, so the caller's count is put back on leaving, also on an exception.
+    """
+    if n_spheres >= PARALLEL_MIN_N:
+        yield
+        return
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(threads)
 
 
 class BlowUpError(RuntimeError):
@@ -211,17 +230,12 @@ class Simulation:
         grow = np.exp(rates * self.dt)
         saved = self.get_state()
         mat = self.material
-        threads = numba.get_num_threads()
-        if self.n < PARALLEL_MIN_N:
-            numba.set_num_threads(1)
-        try:
+        with _kernel_threads(self.n):
             nbr, status, done, nreb = _kernels.run_steps(
                 self.pos, self.vel, self.force, self.vpred, self.radius, self.inv_mass,
                 self.box, rates, grow, mat.k_n, mat.gamma_n, mat.gamma_b, self.dt, n_steps,
                 self.nbr, self.nn, self.ref_s, self.ref_box, self.skin, self.rc_max,
                 self.bounds, self.fbuf, self.v2_max, self.scratch)
-        finally:
-            numba.set_num_threads(threads)
         self.nbr = nbr
         self.n_rebuilds += nreb
         if status != _kernels.STATUS_OK:

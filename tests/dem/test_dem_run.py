@@ -86,6 +86,40 @@ def test_results_independent_of_thread_count(start, monkeypatch):
     assert np.array_equal(out[0].velocities, out[1].velocities)
 
 
+def test_serial_advance_restores_thread_count(monkeypatch):
+    """Below PARALLEL_MIN_N the kernels run on one thread, and the caller's numba thread
+    count is back after the advance, also when the kernel call raises."""
+    threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    if threads < 2:
+        pytest.skip("needs 2 numba threads to tell a restored count from a serial one")
+    sim = dem_link.Simulation(random_packing(n=64, phi=0.3, seed=0))
+    assert sim.n < dem_link.simulation.PARALLEL_MIN_N
+    real = dem_link._kernels.run_steps
+    seen = []
+
+    def recording(*args):
+        seen.append(numba.get_num_threads())
+        return real(*args)
+
+    def failing(*args):
+        seen.append(numba.get_num_threads())
+        raise RuntimeError("kernel failed")
+
+    old = numba.get_num_threads()
+    try:
+        numba.set_num_threads(threads)
+        monkeypatch.setattr(dem_link._kernels, "run_steps", recording)
+        sim.advance(5)
+        assert numba.get_num_threads() == threads
+        monkeypatch.setattr(dem_link._kernels, "run_steps", failing)
+        with pytest.raises(RuntimeError, match="kernel failed"):
+            sim.advance(5)
+        assert numba.get_num_threads() == threads
+    finally:
+        numba.set_num_threads(old)
+    assert seen == [1, 1]  # serial kernels were chosen both times
+
+
 def test_shear_conserves_volume_and_general_rates(start):
     res = run(start, DeviatoricShear(strain_rate=2e3, max_strain=0.02), sample_every=500)
     tr = res.trace
