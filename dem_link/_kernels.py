@@ -337,6 +337,9 @@ def measure(pos, vel, radius, mass, box, rates, k, gam, nbr, nn, counts,
     ``sig_k`` = sum_i m_i v_i (x) v_i, ``fabric`` = sum_c n_c (x) n_c (all 3x3,
     not yet divided by volume or contact number). Returns
     ``(n_contacts, elastic_energy, kinetic_energy, max_overlap)``.
+
+    Serial on purpose: one call costs about 0.3 % of the 200 steps between two
+    samples (N = 2197, phi = 0.68), and threads would reorder the sums.
     """
     n = pos.shape[0]
     hx, hy, hz = 0.5 * box[0], 0.5 * box[1], 0.5 * box[2]
@@ -388,7 +391,8 @@ def place_spheres(radius, box, cand, pos, n_placed):
 
     Candidate ``m`` (fractions of the box) is tried for the next unplaced sphere;
     it is accepted when it overlaps no placed sphere (periodic images). Returns
-    ``(n_placed, n_candidates_used)``.
+    ``(n_placed, n_candidates_used)``. Serial by nature: each acceptance depends on
+    the spheres placed before it.
     """
     n = radius.shape[0]
     hx, hy, hz = 0.5 * box[0], 0.5 * box[1], 0.5 * box[2]

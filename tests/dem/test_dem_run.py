@@ -1,6 +1,7 @@
 """Protocol runs: traces, NetCDF, checkpoint/resume, shear, threads, jamming, fits, reference."""
 
 import importlib.metadata
+import inspect
 import json
 import os
 import subprocess
@@ -118,6 +119,18 @@ def test_serial_advance_restores_thread_count(monkeypatch):
     finally:
         numba.set_num_threads(old)
     assert seen == [1, 1]  # serial kernels were chosen both times
+
+
+def test_kernels_with_prange_are_parallel():
+    """prange in a kernel without parallel=True silently runs as range."""
+    from numba.core.registry import CPUDispatcher
+    kernels = {name: f for name, f in vars(dem_link._kernels).items()
+               if isinstance(f, CPUDispatcher)}
+    with_prange = [name for name, f in kernels.items()
+                   if "prange(" in inspect.getsource(f.py_func)]
+    assert {"build_neighbours", "pair_forces", "merge_forces", "run_steps"} <= set(with_prange)
+    for name in with_prange:
+        assert kernels[name].targetoptions.get("parallel") is True, name
 
 
 def test_shear_conserves_volume_and_general_rates(start):
