@@ -44,7 +44,9 @@ def _run_file(path, out: Path, stem: str, progress: bool = True):
 
 
 def _parse_grid(items) -> dict:
-    """``["temperature=0.5,1,2"]`` -> ``{"temperature": [0.5, 1.0, 2.0]}`` (ints stay ints)."""
+    """``["temperature=0.5,1,2"]`` -> ``{"temperature": [0.5, 1.0, 2.0]}``; all-integer values stay
+    ints (``steps_per_tap=1,2``), and ``scan`` makes each value its field's type, so
+    ``temperature=1,2`` is the same scan as ``temperature=[1.0, 2.0]`` in Python."""
     grid = {}
     for item in items:
         name, sep, values = item.partition("=")

@@ -2,14 +2,17 @@
 
 Points run in local processes by default, or on a Dask cluster when given a
 ``client``. Each point's seed derives from the scene's seed and the point's
-values, so the result is the same serially, in processes and on Dask, and
-adding or reordering grid points never changes the others. With ``store=`` every
-finished point is written to disk as it completes (atomically), and a rerun
-with the same store computes only the points still missing.
+values, taken as their field's type (temperature 1 is 1.0), so the result is
+the same serially, in processes and on Dask, from Python, scene files and the
+command line, and adding or reordering grid points never changes the others.
+With ``store=`` every finished point is written to disk as it completes
+(atomically), and a rerun with the same store computes only the points still
+missing.
 """
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import itertools
 import json
@@ -18,39 +21,64 @@ import multiprocessing
 import os
 import sys
 import warnings
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
+from typing import Callable, NamedTuple
 
 import numpy as np
 import xarray as xr
 
 from landscape import __version__
-from _mesocompaction.checks import check_integer
-
+from _mesocompaction.checks import check_integer, check_real
 from _mesocompaction.progress import progress_bar
+
 from .engines import ENGINE_CHOICES, run
 
-__all__ = ["scan", "SCAN_FIELDS"]
+__all__ = ["scan", "SCAN_FIELDS", "ScanField"]
 
 log = logging.getLogger(__name__)
 
-#: Fields a scan can vary (scene fields, and scalar fields of the scene's protocol),
-#: with the attrs of the grid coordinate they become.
+
+def _check_bool(name: str, value) -> bool:
+    """``value`` as a ``bool``; only True and False (also numpy's) are accepted."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
+    return bool(value)
+
+
+class ScanField(NamedTuple):
+    """A field a scan can vary.
+
+    Attributes
+    ----------
+    canonical : callable
+        ``canonical(name, value)`` returns ``value`` as the field's Python type
+        (float, int or bool) or raises TypeError naming ``name``.
+    attrs : dict
+        The attrs of the grid coordinate the field becomes.
+    """
+
+    canonical: Callable[[str, object], object]
+    attrs: dict
+
+
+#: Fields a scan can vary (scene fields, and scalar fields of the scene's protocol).
 SCAN_FIELDS = {
-    "walkers": {"units": "1", "long_name": "number of walkers"},
-    "temperature": {"units": "epsilon", "long_name": "temperature (tap amplitude)"},
-    "temperature_before": {"units": "epsilon", "long_name": "temperature before the jump"},
-    "temperature_after": {"units": "epsilon", "long_name": "temperature after the jump"},
-    "steps_per_tap": {"units": "1", "long_name": "Monte Carlo steps per tap"},
-    "quench": {"units": "1", "long_name": "zero-temperature relaxation after each tap"},
+    "walkers": ScanField(check_integer, {"units": "1", "long_name": "number of walkers"}),
+    "temperature": ScanField(check_real, {"units": "epsilon", "long_name": "temperature (tap amplitude)"}),
+    "temperature_before": ScanField(check_real, {"units": "epsilon", "long_name": "temperature before the jump"}),
+    "temperature_after": ScanField(check_real, {"units": "epsilon", "long_name": "temperature after the jump"}),
+    "steps_per_tap": ScanField(check_integer, {"units": "1", "long_name": "Monte Carlo steps per tap"}),
+    "quench": ScanField(_check_bool, {"units": "1", "long_name": "zero-temperature relaxation after each tap"}),
 }
 _SCENE_FIELDS = ("walkers",)
 
 
 def _point_seed(seed: np.random.SeedSequence, point: dict) -> np.random.SeedSequence:
-    """The point's seed derives from the scene seed and the point's *values*, so adding
-    or reordering grid points never changes the others."""
+    """The point's seed derives from the scene seed and the point's *values* (canonical,
+    so that 1 and 1.0 hash alike), so adding or reordering grid points never changes
+    the others."""
     digest = hashlib.sha256(json.dumps(point, sort_keys=True).encode()).digest()
     words = tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
     return np.random.SeedSequence(seed.entropy, spawn_key=tuple(seed.spawn_key) + words)
@@ -68,21 +96,86 @@ def _compute_point(scene, point: dict, engine: str) -> xr.Dataset:
     return run(_point_scene(scene, point), engine=engine, progress=False)
 
 
-def _main_importable() -> bool:
-    """Whether spawned workers can import the main module (Jupyter and guarded scripts
-    can; code read from stdin or ``-c`` cannot, and then the scan runs in-process)."""
-    main = sys.modules.get("__main__")
-    path = getattr(main, "__file__", None)
-    if path is None or os.path.isfile(path):
-        return True
-    log.warning("scan: the main module (%s) cannot be imported by worker processes; running in-process", path)
-    return False
+def _unimportable_main() -> str | None:
+    """The main module's file when spawned workers cannot import it (code read from
+    stdin), else None (scripts, and Jupyter, whose main module has no file)."""
+    path = getattr(sys.modules.get("__main__"), "__file__", None)
+    return None if path is None or os.path.isfile(path) else path
 
 
 def _init_worker(threads: int):
     import numba
 
     numba.set_num_threads(threads)
+
+
+def _worker_ready() -> bool:
+    """The probe task: a worker that runs it has started (imported the main module)."""
+    return True
+
+
+def _in_processes(scene, engine: str, points: list, todo: list, finished, workers: int, threads: int,
+                  store) -> bool:
+    """Compute the points ``todo`` in ``workers`` spawned processes, calling
+    ``finished(i, ds)`` for each.
+
+    Returns
+    -------
+    bool
+        False when no worker could start (nothing computed), True when all finished.
+
+    Raises
+    ------
+    RuntimeError
+        When a worker died while computing (killed by the OS, or crashed).
+    """
+    context = multiprocessing.get_context("spawn")  # never fork a process running numba threads
+    waiting = collections.deque(todo)
+    running = {}  # future -> point index
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(threads,)) as pool:
+        probe = pool.submit(_worker_ready)  # first in the queue: it fails only if no worker starts
+
+        def fill():  # one point per worker at most, so a dead worker's point is among `running`
+            while waiting and len(running) < workers:
+                future = pool.submit(_compute_point, scene, points[waiting[0]], engine)
+                running[future] = waiting.popleft()
+
+        try:
+            fill()
+            while running:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    ds = future.result()
+                    finished(running.pop(future), ds)
+                fill()
+        except BrokenProcessPool as exc:
+            if probe.exception() is not None:  # not even the probe ran: no worker started
+                return False
+            for future in [f for f in running if f.exception() is None]:  # results that came with the break
+                finished(running.pop(future), future.result())
+            raise RuntimeError(_died_message([points[i] for i in sorted(running.values())], len(points),
+                                             len(running) + len(waiting), store)) from exc
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    return True
+
+
+def _died_message(running: list, total: int, unfinished: int, store) -> str:
+    """Why the scan stopped: the points that were running when a worker died, and what is kept."""
+    if not running:
+        which = "between points"
+    elif len(running) == 1:
+        which = f"while computing point {running[0]}"
+    else:
+        which = "while computing one of the points " + ", ".join(map(str, running))
+    if store is None:
+        kept = "; pass store= to keep finished points across reruns"
+    else:
+        kept = f", kept in {store}: a rerun with this store computes only the others"
+    return (f"scan: a worker process died {which} (killed by the operating system, "
+            f"e.g. for lack of memory, or crashed); {total - unfinished} of the {total} points "
+            f"had finished{kept}. Rerun with workers=1 (one point at a time) or fewer walkers")
 
 
 class _Store:
@@ -123,19 +216,24 @@ class _Store:
         os.replace(tmp, self.path)
 
 
-def _check_grid(scene, grid: dict):
+def _canonical_grid(scene, grid: dict) -> dict:
+    """The grid checked, with every value as its field's type (``SCAN_FIELDS``)."""
     if not grid:
         raise ValueError(f"scan needs at least one field to vary, among {', '.join(SCAN_FIELDS)}")
     valid = [f for f in SCAN_FIELDS if f in _SCENE_FIELDS or f in scene.protocol.to_dict()]
+    out = {}
     for name, values in grid.items():
         if name not in valid:
             raise ValueError(f"scan field must be one of {', '.join(map(repr, valid))} for this scene, got {name!r}")
         if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) == 0:
             raise ValueError(f"scan field {name} needs a non-empty sequence of values, got {values!r}")
-        if len(set(values)) != len(values):
-            raise ValueError(f"scan field {name} must not repeat values, got {list(values)}")
+        canonical = SCAN_FIELDS[name].canonical
+        out[name] = [canonical(f"scan field {name}[{i}]", v) for i, v in enumerate(values)]
+        if len(set(out[name])) != len(out[name]):
+            raise ValueError(f"scan field {name} must not repeat values, got {out[name]}")
     if "walkers" in grid and "positions" in scene.observables:
         raise ValueError("scan over walkers cannot record positions (the walker dimension would differ)")
+    return out
 
 
 def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None = None, store=None,
@@ -156,7 +254,12 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     workers : int, optional
         Local worker processes (default: one per core, at most one per point;
         1 runs in this process). Each worker gets an equal share of the numba
-        threads. Ignored with ``client``.
+        threads. Ignored with ``client``. Workers import the main module: where
+        they cannot start (code read from stdin, a script that scans without
+        ``if __name__ == "__main__":``) the scan warns once and runs in this
+        process. A worker that dies while computing (killed for lack of memory,
+        or crashed) stops the scan with a RuntimeError naming the points that
+        were running; the finished ones stay in ``store``.
     store : path, optional
         A NetCDF file for the result; every finished point is saved beside it
         (in ``<store>.parts/``) as it completes, so an interrupted scan resumes
@@ -166,7 +269,11 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     **grid : sequence
         Field name -> values, for fields in ``SCAN_FIELDS`` that the scene's
         protocol has (e.g. temperature, steps_per_tap, quench) and walkers.
-        Dimensions appear in the order given.
+        Dimensions appear in the order given. Each value is first converted to
+        its field's type (``SCAN_FIELDS[name].canonical``): temperatures to
+        float (1, 1.0 and ``np.float64(1.0)`` are the same point, with the same
+        seed, store entry and float64 coordinate), walkers and steps_per_tap to
+        int (a float such as 2.0 is refused, TypeError), quench to bool.
 
     Examples
     --------
@@ -176,11 +283,11 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     >>> montecarlo.scan(scene, temperature=[0.5, 1.0], workers=1).density.dims
     ('temperature', 'tap')
     """
-    _check_grid(scene, grid)
+    grid = _canonical_grid(scene, grid)
     if engine not in ENGINE_CHOICES:
         raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINE_CHOICES))}, got {engine!r}")
     names = list(grid)
-    values = [[v.item() if hasattr(v, "item") else v for v in grid[n]] for n in names]
+    values = list(grid.values())
     points = [dict(zip(names, combo)) for combo in itertools.product(*values)]
     for point in points:  # every point's scene is validated before any work starts
         _point_scene(scene, point)
@@ -201,64 +308,63 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
         log.info("scan: %d of %d points already in %s", len(results), len(points), store)
     todo = [i for i in range(len(points)) if i not in results]
 
-    def finished(i, ds):
-        results[i] = ds
-        if saved is not None:
-            saved.save(points[i], ds)
-
     with progress_bar(len(points), "scan", bool(progress), unit="point") as bar:
         bar.update(len(results))
+
+        def finished(i, ds):
+            results[i] = ds
+            if saved is not None:
+                saved.save(points[i], ds)
+            bar.update()
+
         if client is not None:
             from distributed import as_completed as dask_completed
 
             futures = {client.submit(_compute_point, scene, points[i], engine, pure=False): i for i in todo}
             for future in dask_completed(futures):
                 finished(futures[future], future.result())
-                bar.update()
-        elif workers == 1 or len(todo) <= 1 or not _main_importable():
-            for i in todo:
+        elif workers > 1 and len(todo) > 1:
+            main = _unimportable_main()
+            if main is not None:
+                warnings.warn(f"scan: the main module ({main}) cannot be imported by worker processes; "
+                              f"running the {len(todo)} points in this process", RuntimeWarning, stacklevel=2)
+            elif not _in_processes(scene, engine, points, todo, finished, workers, max(1, cores // workers), store):
+                warnings.warn("scan: worker processes could not start (each imports the main module: a script "
+                              "must scan under `if __name__ == '__main__':`, or pass workers=1); running the "
+                              f"{len(todo)} points in this process", RuntimeWarning, stacklevel=2)
+        for i in todo:  # workers == 1, a single point, or workers that could not start
+            if i not in results:
                 finished(i, _compute_point(scene, points[i], engine))
-                bar.update()
-        else:
-            context = multiprocessing.get_context("spawn")  # never fork a process running numba threads
-            try:
-                with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                                         initargs=(max(1, cores // workers),)) as pool:
-                    futures = {pool.submit(_compute_point, scene, points[i], engine): i for i in todo}
-                    try:
-                        for future in as_completed(futures):
-                            finished(futures[future], future.result())
-                            bar.update()
-                    except BaseException:
-                        pool.shutdown(wait=False, cancel_futures=True)
-                        raise
-            except BrokenProcessPool:
-                # Spawned workers import the main module: a script without an
-                # `if __name__ == "__main__":` guard, or one read from stdin, cannot
-                # start them. Finish here rather than fail.
-                warnings.warn("scan: worker processes could not start (run scans from a script under "
-                              "`if __name__ == '__main__':`, or pass workers=1); running the remaining "
-                              "points in this process", RuntimeWarning, stacklevel=2)
-                for i in todo:
-                    if i not in results:
-                        finished(i, _compute_point(scene, points[i], engine))
-                        bar.update()
     out = _combine(scene, names, values, [results[i] for i in range(len(points))])
     if saved is not None:
         saved.finish(out)
     return out
 
 
+def _check_shared_coords(points: list, datasets: list):
+    """Every point must have the first point's coordinates (taps, realizations, ...):
+    combining them otherwise would pad the points with NaN and hide the mismatch."""
+    first = datasets[0].indexes
+    for point, ds in zip(points, datasets):
+        for dim in sorted(set(first) | set(ds.indexes)):
+            if dim not in first or dim not in ds.indexes or not ds.indexes[dim].equals(first[dim]):
+                head = [x.indexes[dim][:4].tolist() if dim in x.indexes else None for x in (ds, datasets[0])]
+                raise ValueError(f"scan: point {point} has other {dim!r} coordinates than point {points[0]} "
+                                 f"(starting {head[0]} vs {head[1]}); the points of a scan must share them")
+
+
 def _combine(scene, names, values, datasets) -> xr.Dataset:
+    combos = list(itertools.product(*values))
+    _check_shared_coords([dict(zip(names, combo)) for combo in combos], datasets)
     grid = np.empty(len(datasets), dtype=object)
-    for i, (combo, ds) in enumerate(zip(itertools.product(*values), datasets)):
+    for i, (combo, ds) in enumerate(zip(combos, datasets)):
         ds = ds.drop_vars([n for n in names if n in ds.coords])
         grid[i] = ds.assign_coords({n: v for n, v in zip(names, combo)})
     nested = grid.reshape([len(v) for v in values]).tolist()
     out = xr.combine_nested(nested, concat_dim=names, data_vars="all", coords="different", compat="equals",
-                            join="outer", combine_attrs="drop_conflicts").transpose(*names, ...)
+                            join="exact", combine_attrs="drop_conflicts").transpose(*names, ...)
     for n in names:
-        out[n].attrs = dict(SCAN_FIELDS[n])
+        out[n].attrs = dict(SCAN_FIELDS[n].attrs)
     out.attrs["scene"] = scene.to_json()
     out.attrs["seed_entropy"] = scene.to_dict()["seed_entropy"]
     out.attrs["scan_grid"] = json.dumps({n: v for n, v in zip(names, values)})

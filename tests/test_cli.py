@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from montecarlo import scan
 from montecarlo.__main__ import main
 from montecarlo.scenefile import load_scene_file
 
@@ -88,3 +89,20 @@ def test_scan_command_resumes_from_its_store(tmp_path, capsys):
         xr.testing.assert_identical(ds, f.load())
     assert main(["scan", str(EXAMPLE), "--grid", "steps_per_tap=a", "--out", str(tmp_path)]) == 2
     assert "--grid steps_per_tap needs numbers" in capsys.readouterr().err
+
+
+def test_command_line_scene_file_and_python_scan_the_same_points(tmp_path):
+    """`--grid temperature=1,2` and `temperature = [1, 2]` in a file give ints; they are
+    the same temperatures as Python's [1.0, 2.0], bit for bit."""
+    body = ("walkers = 200\nsamples = 10\nseed = 5\n[landscape]\ngenerator = 'sinai'\nn_sites = 300\nseed = 2\n"
+            "[protocol]\ntaps = 100\ntemperature = ")
+    (tmp_path / "one.toml").write_text(body + "1\n")
+    (tmp_path / "list.toml").write_text(body + "[1, 2]\n")
+    scene, _ = load_scene_file(tmp_path / "one.toml")
+    python = scan(scene, temperature=[1.0, 2.0], workers=1, progress=False)
+    assert main(["scan", str(tmp_path / "one.toml"), "--grid", "temperature=1,2", "--workers", "1",
+                 "--out", str(tmp_path)]) == 0
+    assert main(["run", str(tmp_path / "list.toml"), "--out", str(tmp_path)]) == 0
+    for written in ("one_scan.nc", "list.nc"):
+        with xr.open_dataset(tmp_path / written) as f:
+            xr.testing.assert_identical(f.load(), python)

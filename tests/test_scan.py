@@ -1,5 +1,7 @@
 """Scans: a grid of runs as one Dataset, seeds by identity, processes, Dask, resume."""
 
+import textwrap
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -74,6 +76,46 @@ def test_interrupted_scan_resumes_without_recomputing(tmp_path, monkeypatch):
     assert resumed == []
 
 
+def test_a_value_is_the_same_point_whatever_its_python_type():
+    """1, 1.0 and np.float64(1.0) are one temperature: one seed, one coordinate dtype."""
+    as_floats = scan(SCENE, temperature=[1.0, 2.0], workers=1, progress=False)
+    assert as_floats.temperature.dtype == np.float64
+    for same in ([1, 2], [np.float64(1.0), np.int64(2)], np.array([1, 2])):
+        xr.testing.assert_identical(scan(SCENE, temperature=same, workers=1, progress=False), as_floats)
+    steps = scan(SCENE, steps_per_tap=[1, 2], workers=1, progress=False)
+    assert steps.steps_per_tap.dtype == np.int64
+    xr.testing.assert_identical(scan(SCENE, steps_per_tap=np.array([1, 2]), workers=1, progress=False), steps)
+
+
+def test_store_written_with_floats_is_found_again_with_ints(tmp_path, monkeypatch):
+    store = tmp_path / "scan.nc"
+    written = scan(SCENE, workers=1, store=store, progress=False, temperature=[1.0, 2.0])
+    computed = []
+    real = scans._compute_point
+
+    def counting(scene, point, engine):
+        computed.append(point)
+        return real(scene, point, engine)
+
+    monkeypatch.setattr(scans, "_compute_point", counting)
+    xr.testing.assert_identical(scan(SCENE, workers=1, store=store, progress=False, temperature=[1, 2]), written)
+    assert computed == []
+
+
+@pytest.mark.parametrize(
+    "grid, words",
+    [
+        ({"steps_per_tap": [1, 2.0]}, r"scan field steps_per_tap\[1\] must be an integer, got 2.0 \(float\)"),
+        ({"walkers": [np.float64(10)]}, r"scan field walkers\[0\] must be an integer, got "),
+        ({"temperature": ["1.0"]}, r"scan field temperature\[0\] must be a real number, got '1.0' \(str\)"),
+        ({"quench": [1]}, r"scan field quench\[0\] must be True or False, got 1 \(int\)"),
+    ],
+)
+def test_values_of_another_type_are_refused(grid, words):
+    with pytest.raises(TypeError, match=words):
+        scan(SCENE, progress=False, workers=1, **grid)
+
+
 def test_store_of_another_scan_is_refused(tmp_path):
     store = tmp_path / "scan.nc"
     scan(SCENE, workers=1, store=store, progress=False, temperature=[1.0])
@@ -89,6 +131,7 @@ def test_store_of_another_scan_is_refused(tmp_path):
         ({"temperature_after": [1.0]}, "scan field must be one of"),  # not a field of Tapping
         ({"temperature": []}, "non-empty sequence"),
         ({"temperature": [1.0, 1.0]}, "must not repeat"),
+        ({"temperature": [1, 1.0]}, "must not repeat"),  # the same temperature
         ({"temperature": [1.0, -1.0]}, "temperature must be > 0"),
     ],
 )
@@ -127,6 +170,42 @@ def test_scans_from_scripts_that_workers_cannot_import_finish_in_process(tmp_pat
         done = subprocess.run([sys.executable, str(tmp_path / "job.py")], text=True, capture_output=True, timeout=300)
         expected = "worker processes could not start"
     assert done.returncode == 0, done.stderr[-2000:]
-    assert expected in done.stderr
+    assert expected in done.stderr and done.stderr.count("RuntimeWarning") == 1  # one warning, not two
     with xr.open_dataset(tmp_path / "a.nc") as back:
         xr.testing.assert_identical(back.load(), scan(SCENE, workers=1, progress=False, temperature=[0.5, 1.0]))
+
+
+def test_a_worker_that_dies_is_reported_not_blamed_on_the_main_guard(tmp_path, monkeypatch, recwarn):
+    """A worker killed while computing (as the out-of-memory killer does) stops the scan
+    with the point it was running; the points already finished stay in the store. The
+    dying function lives in a module the spawned workers can import."""
+    (tmp_path / "dying_point.py").write_text(textwrap.dedent("""
+        import multiprocessing, os, signal
+        from montecarlo import scans
+
+        real = scans._compute_point
+
+        def compute_point(scene, point, engine):
+            if point["temperature"] == 2.0 and multiprocessing.parent_process() is not None:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(scene, point, engine)
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import dying_point
+
+    monkeypatch.setattr(scans, "_compute_point", dying_point.compute_point)
+    store = tmp_path / "scan.nc"
+    with pytest.raises(RuntimeError, match="a worker process died") as err:
+        scan(SCENE, workers=2, store=store, progress=False, temperature=[0.5, 1.0, 2.0])
+    message = str(err.value)
+    assert "{'temperature': 2.0}" in message and "workers=1" in message and "__main__" not in message
+    kept = len(list((tmp_path / "scan.nc.parts").glob("*.nc")))
+    assert kept >= 1 and f"{kept} of the 3 points had finished" in message  # 2.0 starts after one finished
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_points_whose_coordinates_differ_are_not_combined():
+    ds = montecarlo.run(SCENE)
+    shifted = ds.assign_coords(tap=ds.tap.values + 1)
+    with pytest.raises(ValueError, match="tap"):
+        scans._combine(SCENE, ["temperature"], [[1.0, 2.0]], [ds, shifted])
