@@ -14,7 +14,7 @@ from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain
 from .simulation import BlowUpError, RunResult, Simulation, prepare, resume, run
 from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law, shear_jamming_series,
                       fit_stretched_exponential, jamming_points, shear_jamming_strain,
-                      shear_law, stretched_exponential)
+                      shear_law)
 from .reference import load_reference, save_reference
 
 __all__ = [
@@ -22,7 +22,7 @@ __all__ = [
     "CyclicCompression", "DeviatoricShear", "DiagonalStrain",
     "Simulation", "run", "resume", "prepare", "RunResult", "BlowUpError",
     "P_STAR_THRESHOLD", "jamming_points", "shear_jamming_strain", "cyclic_history",
-    "fit_stretched_exponential", "fit_shear_law", "stretched_exponential", "shear_law",
+    "fit_stretched_exponential", "fit_shear_law", "shear_law",
     "shear_jamming_series",
     "load_reference", "save_reference",
 ]

@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import json
 import logging
-import warnings
+import numbers
 
 import numpy as np
 import xarray as xr
-from scipy.optimize import OptimizeWarning, curve_fit
 
 from landscape import __version__
-from _mesocompaction.checks import check_real
+from _mesocompaction.checks import as_float_array, check_real
+from _mesocompaction.provenance import provenance
+from montecarlo.fit import Law, fit_law, kww
 
 from .packing import Packing
 from .protocols import STAGE_UNLOAD, CyclicCompression
@@ -175,10 +176,13 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
 
 
 # -- fits ------------------------------------------------------------------------
+# One engine, montecarlo.fit.fit_law: the stretched exponential of phi_J over the
+# cycles is its kww law, and the shear-jamming law is a Law of its own here.
 
-def stretched_exponential(m, phi_inf, phi_c, mu, beta):
-    """phi_J(M) = phi_inf - (phi_inf - phi_c) exp[-(M / mu)^beta] (REFERENCE 3)."""
-    return phi_inf - (phi_inf - phi_c) * np.exp(-(np.asarray(m, float) / mu) ** beta)
+#: Default bounds of :func:`fit_stretched_exponential`: wide enough for any jamming
+#: history, finite so that an ill-posed series ends on a bound (and is reported there)
+#: instead of running away.
+_KWW_BOUNDS = {"rho_inf": (0.3, 1.0), "rho_0": (0.3, 1.0), "tau": (1e-3, 1e4), "beta": (0.02, 5.0)}
 
 
 def shear_law(eps_d, phi, phi_sj, eps_sj, alpha, eps_0):
@@ -199,110 +203,159 @@ def shear_jamming_law(phi, phi_j0, phi_sj, eps_0, alpha):
     return eps_0 * np.maximum(arg, 0.0) ** (1.0 / alpha)
 
 
-def _fit(model, x, y, names, p0, fixed, bounds):
-    free = [n for n in names if n not in fixed]
-    idx = [names.index(n) for n in free]
-
-    def f(xx, *q):
-        full = []
-        it = iter(q)
-        for n in names:
-            full.append(fixed[n] if n in fixed else next(it))
-        return model(xx, *full)
-
-    lo = [bounds[n][0] for n in free]
-    hi = [bounds[n][1] for n in free]
-    val = np.full(len(names), np.nan)
-    err = np.full(len(names), np.nan)
-    for n, v in fixed.items():
-        val[names.index(n)] = v
-        err[names.index(n)] = 0.0
-    ok = np.isfinite(x) & np.isfinite(y)
-    if ok.sum() > len(free):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", OptimizeWarning)
-                popt, pcov = curve_fit(f, x[ok], y[ok], p0=[p0[n] for n in free],
-                                       bounds=(lo, hi), maxfev=20000)
-            val[idx] = popt
-            err[idx] = np.sqrt(np.diag(pcov))
-        except (RuntimeError, ValueError) as exc:
-            log.warning("fit failed: %s", exc)
-    else:
-        log.warning("fit needs more than %d finite points, got %d", len(free), ok.sum())
-    return val, err
+def _shear_jamming_start(phi, eps, w):
+    # phi_J0 and phi_SJ just outside the sheared volume fractions, the seed's eps_0 and alpha
+    return [phi.max() + 0.01, phi.min() - 0.01, 0.1, 1.37]
 
 
-def _fit_dataset(val, err, names, law, extra_dims=None):
-    dims = (() if extra_dims is None else (extra_dims[0],)) + ("param",)
-    coords = {"param": ("param", np.array(names), {"units": "1", "long_name": "parameter"})}
-    if extra_dims is not None:
-        coords[extra_dims[0]] = (extra_dims[0], extra_dims[1],
-                                 {"units": "1", "long_name": extra_dims[2]})
-    return xr.Dataset(
-        {"value": (dims, val, {"units": "1", "long_name": "fitted value"}),
-         "stderr": (dims, err, {"units": "1", "long_name":
-                                "standard error from the covariance (0: fixed)"})},
-        coords=coords, attrs={"law": law, "software": "mesocompaction.dem_link",
-                              "version": __version__,
-                              "function": "scipy.optimize.curve_fit"})
+#: :func:`shear_jamming_law` as a :class:`montecarlo.fit.Law` of the volume fraction.
+SHEAR_JAMMING = Law(
+    name="shear_jamming",
+    formula="eps_SJ(phi) = eps_0 [ln((phi_J0 - phi_SJ) / (phi - phi_SJ))]^(1/alpha)",
+    parameters=("phi_j0", "phi_sj", "eps_0", "alpha"),
+    long_names=("jamming point phi_J0 of the unsheared packing",
+                "shear-jamming volume fraction phi_SJ (eps_SJ -> infinity)",
+                "strain scale eps_0", "exponent alpha"),
+    parameter_units=("dim", "dim", "data", "1"),
+    function=shear_jamming_law,
+    start=_shear_jamming_start,
+    bounds=((0.0, 1.0), (0.0, 1.0), (1e-4, 10.0), (0.1, 10.0)),
+)
 
 
-def fit_stretched_exponential(history: xr.Dataset, *, fixed: dict | None = None) -> xr.Dataset:
-    """Fit phi_J(M) = phi_inf - (phi_inf - phi_c) exp[-(M/mu)^beta] per ``phi_max``.
+def _merged(field: str, defaults: dict, given) -> dict:
+    """``defaults`` updated by the caller's ``given`` (a dict keyed by parameter name, or None)."""
+    if given is None:
+        return dict(defaults)
+    if not isinstance(given, dict):
+        raise TypeError(f"{field} must be a dict keyed by parameter name, "
+                        f"got {type(given).__name__}")
+    return {**defaults, **given}
 
-    Args:
-        history: Dataset with ``phi_J`` over ``cycle`` (and optionally ``phi_max``).
-        fixed: parameters held fixed, e.g. ``{"mu": 1.0}`` (the seed's value).
 
-    Returns:
-        Dataset with ``value`` and ``stderr`` over (``phi_max``,) ``param``.
+def fit_stretched_exponential(history: xr.Dataset, *, sigma=None, fixed: dict | None = None,
+                              p0: dict | None = None, bounds: dict | None = None) -> xr.Dataset:
+    """Fit phi_J(M) = rho_inf - (rho_inf - rho_0) exp[-(M/tau)^beta] along ``cycle`` (REFERENCE 3).
+
+    This is :func:`montecarlo.fit.kww` with ``dim="cycle"``, one fit per ``phi_max``
+    (and per any other dimension of ``phi_J``).
+
+    Parameters
+    ----------
+    history : xarray.Dataset
+        ``phi_J`` [1] over ``cycle`` (and e.g. ``phi_max``), as from :func:`jamming_points`
+        or :func:`cyclic_history`, finite; with error bars, the standard error of each
+        phi_J in ``phi_J_stderr`` [1].
+    sigma : float or xarray.DataArray, optional
+        Standard error of each phi_J [1], in place of ``phi_J_stderr``. With neither,
+        every value weighs 1 and the errors come from the scatter about the fit.
+    fixed : dict, optional
+        Parameters held at a value, e.g. ``{"tau": 1.0, "beta": 0.3}`` (the seed's shape).
+    p0 : dict, optional
+        Starting values by parameter name (default: from the data).
+    bounds : dict, optional
+        ``(lower, upper)`` by parameter name, replacing the defaults: ``rho_inf`` and
+        ``rho_0`` in (0.3, 1), ``tau`` in (1e-3, 1e4) [cycles], ``beta`` in (0.02, 5).
+
+    Returns
+    -------
+    xarray.Dataset
+        The result of :func:`montecarlo.fit.fit_law` over ``parameter`` = ``rho_inf``
+        (asymptotic jamming point) and ``rho_0`` (extrapolated to M = 0) [1], ``tau``
+        [cycles] and ``beta`` [1]: ``value``, ``stderr``, ``covariance``, ``fitted``,
+        chi-square, ``r_squared``, ``converged`` and ``reason``.
+
+    Examples
+    --------
+    >>> from dem_link import load_reference
+    >>> fit = fit_stretched_exponential(load_reference(), fixed={"tau": 1.0, "beta": 0.3})
+    >>> fit.value.dims, bool(fit.converged.all())
+    (('phi_max', 'parameter'), True)
     """
-    names = ["phi_inf", "phi_c", "mu", "beta"]
-    fixed = dict(fixed or {})
-    for k in fixed:
-        if k not in names:
-            raise ValueError(f"fixed must name parameters among {names}, got {k!r}")
-    bounds = {"phi_inf": (0.3, 1.0), "phi_c": (0.3, 1.0), "mu": (1e-3, 1e4),
-              "beta": (0.02, 5.0)}
-    m = history["cycle"].values.astype(float)
-    law = "phi_J(M) = phi_inf - (phi_inf - phi_c) exp[-(M/mu)^beta]"
-
-    def one(y):
-        p0 = {"phi_inf": float(np.nanmax(y)) + 1e-3, "phi_c": float(np.nanmin(y)) - 1e-3,
-              "mu": 1.0, "beta": 0.5}
-        return _fit(stretched_exponential, m, y, names, p0, fixed, bounds)
-
-    if "phi_max" in history["phi_J"].dims:
-        h = history["phi_J"].transpose("phi_max", "cycle")
-        res = [one(y) for y in h.values]
-        return _fit_dataset(np.array([r[0] for r in res]), np.array([r[1] for r in res]),
-                            names, law, ("phi_max", h["phi_max"].values,
-                                         "over-compression amplitude phi_max"))
-    val, err = one(history["phi_J"].values)
-    return _fit_dataset(val, err, names, law)
+    if not isinstance(history, xr.Dataset):
+        raise TypeError(f"history must be an xarray.Dataset, got {type(history).__name__}")
+    if "phi_J" not in history:
+        raise ValueError("history must hold phi_J (from jamming_points or cyclic_history), "
+                         f"got variables {list(history.data_vars)}")
+    phi_j = history["phi_J"]
+    missing = phi_j.isnull().values
+    if missing.any() and "cycle" in phi_j.coords:
+        cycles = np.unique(phi_j["cycle"].broadcast_like(phi_j).values[missing]).tolist()
+        # jamming_points leaves NaN where an unloading did not jam; which cycles to
+        # drop is the caller's choice, not the fit's
+        raise ValueError(f"history['phi_J'] must be finite to fit, got NaN (no jamming point) "
+                         f"at cycle(s) {cycles}: select the cycles to fit, e.g. "
+                         "history.sel(cycle=...)")
+    if sigma is None and "phi_J_stderr" in history:
+        sigma = history["phi_J_stderr"]
+    result = kww(phi_j, dim="cycle", sigma=sigma, p0=p0, fixed=fixed,
+                 bounds=_merged("bounds", _KWW_BOUNDS, bounds))
+    result.attrs.update(provenance("stretched-exponential fit of a DEM jamming-point history",
+                                   "dem_link.fit_stretched_exponential"))
+    return result
 
 
-def fit_shear_law(phi, eps_sj, *, phi_j0: float, fixed: dict | None = None) -> xr.Dataset:
-    """Fit the shear-jamming strains ``eps_sj`` of packings at ``phi`` to the seed's law.
+def fit_shear_law(phi, eps_sj, *, phi_j0: float, sigma=None, fixed: dict | None = None,
+                  p0: dict | None = None, bounds: dict | None = None) -> xr.Dataset:
+    """Fit shear-jamming strains to the seed's law :func:`shear_jamming_law` along ``phi``.
 
-    Model :func:`shear_jamming_law` with free ``phi_SJ``, ``eps_0``, ``alpha``
-    (``phi_j0``, the unsheared jamming point, given).
+    eps_SJ(phi) = eps_0 [ln((phi_J0 - phi_SJ) / (phi - phi_SJ))]^(1/alpha), the law
+    :data:`SHEAR_JAMMING` fitted by :func:`montecarlo.fit.fit_law`, with ``phi_j0`` fixed.
+
+    Parameters
+    ----------
+    phi : array_like
+        Volume fractions of the sheared packings [1], 1-D, finite, > 0.
+    eps_sj : array_like
+        Shear-jamming strain of each packing [1], as from :func:`shear_jamming_series`;
+        NaN (not jammed by ``max_strain``) leaves that packing out, with a warning.
+    phi_j0 : float
+        Jamming point of the unsheared packing [1], held fixed.
+    sigma : float or array_like, optional
+        Standard error of each eps_sj [1] (a number or one per ``phi``); without it every
+        point weighs 1 and the errors come from the scatter about the fit.
+    fixed : dict, optional
+        Further parameters held at a value, e.g. ``{"alpha": 1.37}`` (the seed's exponent).
+    p0 : dict, optional
+        Starting values by parameter name (default: ``phi_sj`` 0.01 below the smallest
+        ``phi``, ``eps_0`` 0.1, ``alpha`` 1.37).
+    bounds : dict, optional
+        ``(lower, upper)`` by parameter name, replacing the defaults: ``phi_sj`` in
+        (0, min(phi)), since every sheared phi lies above phi_SJ, ``eps_0`` in
+        (1e-4, 10), ``alpha`` in (0.1, 10).
+
+    Returns
+    -------
+    xarray.Dataset
+        The result of :func:`montecarlo.fit.fit_law` over ``parameter`` = ``phi_j0``
+        (fixed), ``phi_sj`` [1], ``eps_0`` [1] and ``alpha`` [1], and over the fitted
+        ``phi``: check ``converged`` and ``reason``.
     """
-    names = ["phi_sj", "eps_0", "alpha"]
-    fixed = dict(fixed or {})
-    phi = np.asarray(phi, float)
-    eps_sj = np.asarray(eps_sj, float)
+    phi = as_float_array("phi", phi, positive=True)
+    eps = np.asarray(eps_sj, dtype=np.float64)
+    if eps.shape != phi.shape:
+        raise ValueError(f"eps_sj must have the shape of phi {phi.shape}, got {eps.shape}")
     phi_j0 = check_real("phi_j0", phi_j0, positive=True)
-    lo_phi = float(np.nanmin(phi))
-    bounds = {"phi_sj": (0.3, lo_phi - 1e-9), "eps_0": (1e-4, 10.0), "alpha": (0.1, 10.0)}
-    p0 = {"phi_sj": lo_phi - 0.01, "eps_0": 0.1, "alpha": 1.37}
-    val, err = _fit(lambda x, a, b, c: shear_jamming_law(x, phi_j0, a, b, c), phi, eps_sj,
-                    names, p0, fixed, bounds)
-    ds = _fit_dataset(val, err, names,
-                      "eps_SJ(phi) = eps_0 [ln((phi_J0 - phi_SJ)/(phi - phi_SJ))]^(1/alpha)")
-    ds.attrs["phi_j0"] = phi_j0
-    return ds
+    further = _merged("fixed", {}, fixed)
+    if "phi_j0" in further:
+        raise ValueError(f"fixed must not hold phi_j0 (given as phi_j0={phi_j0}), "
+                         f"got fixed={fixed}")
+    jammed = ~np.isnan(eps)
+    if not jammed.all():
+        log.warning("fit_shear_law: %d packing(s) not jammed (eps_sj NaN) left out, at phi %s",
+                    (~jammed).sum(), phi[~jammed].tolist())
+    if sigma is not None and not isinstance(sigma, numbers.Real):
+        sigma = as_float_array("sigma", sigma, shape=phi.shape, positive=True)
+        sigma = xr.DataArray(sigma[jammed], dims="phi")
+    data = xr.DataArray(
+        eps[jammed], dims="phi", attrs={"units": "1", "long_name": "shear-jamming strain eps_SJ"},
+        coords={"phi": ("phi", phi[jammed], {"units": "1", "long_name": "volume fraction"})})
+    result = fit_law(data, SHEAR_JAMMING, dim="phi", sigma=sigma, p0=p0,
+                     bounds=_merged("bounds", {"phi_sj": (0.0, float(phi.min()))}, bounds),
+                     fixed={"phi_j0": phi_j0, **further})
+    result.attrs.update(provenance("shear-jamming law fit of DEM shear-jamming strains",
+                                   "dem_link.fit_shear_law"))
+    return result
 
 
 def shear_jamming_series(packing: Packing, *, phi, strain_rate: float, max_strain: float,

@@ -8,12 +8,22 @@ Three laws share one engine, :func:`fit_law`, built on ``scipy.optimize.curve_fi
 - :func:`loglinear`: ``rho(t) = a + b ln(t / t0)`` with ``t0 = 1`` in the units
   of ``t`` (pinned: ``a`` and ``t0`` are not separately identifiable).
 
-Each fits along one dimension (``dim``, the taps) and broadcasts over all
-others, and returns an ``xarray.Dataset`` with a ``parameter`` dimension:
-``value``, ``stderr``, ``covariance`` (over ``parameter`` and ``parameter_2``),
-the ``fitted`` curve over ``dim``, and ``chi_square``, ``reduced_chi_square``,
-``degrees_of_freedom``, ``r_squared``. A point whose fit fails has NaN in all
-of these and ``converged = False`` (and a logged warning).
+Each fits along one dimension (``dim``, the taps by default; any numeric
+coordinate will do) and broadcasts over all others, and returns an
+``xarray.Dataset`` with a ``parameter`` dimension: ``value``, ``stderr``,
+``covariance`` (over ``parameter`` and ``parameter_2``), the ``fitted`` curve
+over ``dim``, and ``chi_square``, ``reduced_chi_square``, ``degrees_of_freedom``,
+``r_squared``, ``converged`` and ``reason``. Parameters can be held ``fixed``.
+
+``converged`` is True only for a trustworthy fit; otherwise ``reason`` says why
+(and a warning is logged):
+
+- the optimiser failed, or left parameters undetermined (a non-finite or
+  singular covariance): every number of that point is NaN;
+- a free parameter sits at a bound (within :data:`BOUND_RTOL`, see
+  :func:`fit_law`), or its standard error exceeds :data:`HUGE_RELATIVE_STDERR`
+  times its magnitude: the fit is kept (finite values, errors and chi-square:
+  the best fit within the bounds) but is not one the data chose.
 
 >>> import numpy as np, xarray as xr
 >>> taps = np.array([1, 3, 10, 30, 100, 300, 1000, 3000, 10000])
@@ -37,23 +47,36 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import OptimizeWarning, curve_fit
 
-from landscape import __version__
 from _mesocompaction.checks import check_real
+from _mesocompaction.provenance import provenance
 
-__all__ = ["Law", "LAWS", "fit_law", "knight", "kww", "loglinear"]
+__all__ = ["Law", "LAWS", "BOUND_RTOL", "HUGE_RELATIVE_STDERR", "fit_law", "knight", "kww", "loglinear"]
 
 logger = logging.getLogger(__name__)
+
+#: A free parameter is at a bound when ``|value - bound| <= BOUND_RTOL * max(|bound|, |start|)``
+#: (``start`` its starting value): relative to the bound, or to the starting value where
+#: that is larger, since a bound at 0 has no scale of its own. The optimiser keeps its
+#: iterates strictly inside the bounds, so a pinned parameter ends within about 1e-8 (relative).
+BOUND_RTOL = 1e-6
+
+#: A free parameter whose standard error exceeds this many times its magnitude is not
+#: determined by the data. Large enough that a well-measured parameter whose true value
+#: is 0 is flagged only when its estimate falls within 1e-3 standard errors of 0 (about
+#: one fit in a thousand).
+HUGE_RELATIVE_STDERR = 1e3
 
 
 @dataclass(frozen=True, kw_only=True)
 class Law:
-    """A compaction law ``function(t, *parameters)`` and how to start fitting it.
+    """A law ``function(t, *parameters)`` of one coordinate ``t`` and how to start fitting it.
 
-    ``parameter_units`` says, per parameter, ``"data"`` (the units of the data),
-    ``"dim"`` (the units of the fitted coordinate) or ``"1"``. ``start(t, y, w)``
-    returns starting values from the data (``w`` the weights ``1/sigma^2``);
-    ``bounds`` holds the default ``(lower, upper)`` per parameter. ``t_positive``
-    says whether the law needs ``t > 0`` (else ``t >= 0``).
+    ``t`` is the fitted coordinate: taps, cycles, a volume fraction. ``parameter_units``
+    says, per parameter, ``"data"`` (the units of the data), ``"dim"`` (the units of
+    the fitted coordinate) or ``"1"``. ``start(t, y, w)`` returns starting values for
+    all parameters from the data (``w`` the weights ``1/sigma^2``); those of fixed
+    parameters are ignored. ``bounds`` holds the default ``(lower, upper)`` per
+    parameter. ``t_positive`` says whether the law needs ``t > 0`` (else ``t >= 0``).
     """
 
     name: str
@@ -167,7 +190,7 @@ LAWS = {
 }
 
 
-def knight(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+def knight(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None, fixed=None) -> xr.Dataset:
     """Fit Knight's law ``rho(t) = rho_f - delta_rho_inf / [1 + B ln(1 + t/tau)]`` along ``dim``.
 
     Parameters ``rho_f`` and ``delta_rho_inf`` [units of data], ``B`` [1] and
@@ -181,10 +204,10 @@ def knight(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=Non
     >>> np.round(knight(data).value.values, 4).tolist()
     [0.635, 0.05, 0.8, 5.0]
     """
-    return fit_law(data, LAWS["knight"], dim=dim, sigma=sigma, p0=p0, bounds=bounds)
+    return fit_law(data, LAWS["knight"], dim=dim, sigma=sigma, p0=p0, bounds=bounds, fixed=fixed)
 
 
-def kww(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+def kww(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None, fixed=None) -> xr.Dataset:
     """Fit the stretched exponential ``rho(n) = rho_inf - (rho_inf - rho_0) exp[-(n/tau)^beta]`` along ``dim``.
 
     Parameters ``rho_inf`` and ``rho_0`` [units of data], ``tau`` [units of
@@ -197,18 +220,19 @@ def kww(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None) 
     >>> np.round(kww(data).value.values, 4).tolist()
     [0.63, 0.59, 300.0, 0.6]
     """
-    return fit_law(data, LAWS["kww"], dim=dim, sigma=sigma, p0=p0, bounds=bounds)
+    return fit_law(data, LAWS["kww"], dim=dim, sigma=sigma, p0=p0, bounds=bounds, fixed=fixed)
 
 
-def loglinear(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+def loglinear(data: xr.DataArray, dim: str = "tap", sigma=None, p0=None, bounds=None, fixed=None) -> xr.Dataset:
     """Fit ``rho(t) = a + b ln(t)`` (``t0 = 1`` in the units of ``dim``) along ``dim``.
 
     Parameters ``a`` and ``b`` [units of data]. Needs ``t > 0``. See :func:`fit_law`.
     """
-    return fit_law(data, LAWS["loglinear"], dim=dim, sigma=sigma, p0=p0, bounds=bounds)
+    return fit_law(data, LAWS["loglinear"], dim=dim, sigma=sigma, p0=p0, bounds=bounds, fixed=fixed)
 
 
-def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=None, bounds=None) -> xr.Dataset:
+def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=None, bounds=None,
+            fixed=None) -> xr.Dataset:
     """Fit ``law`` to ``data`` along ``dim``, separately at every point of the other dims.
 
     Parameters
@@ -219,8 +243,8 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
     law : Law
         One of :data:`LAWS` or a law of your own.
     dim : str
-        The dimension to fit along; at least one more distinct coordinate
-        value than the law has parameters.
+        The dimension to fit along, any name (``"tap"``, ``"cycle"``, ``"phi"``);
+        at least one more distinct coordinate value than the law has free parameters.
     sigma : float, xarray.DataArray or None
         Standard deviation of each data value [units of data], > 0; a DataArray
         is broadcast against ``data``. Given, the covariance is absolute
@@ -232,46 +256,80 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
         (a grid over the shape parameters, the linear ones solved exactly).
     bounds : dict, optional
         ``(lower, upper)`` by parameter name, replacing the law's defaults.
+    fixed : dict, optional
+        Values by parameter name [the parameter's units] held fixed, within the
+        parameter's bounds: they keep their value, with stderr and covariance 0,
+        and do not count against the degrees of freedom. At least one parameter
+        must stay free.
 
     Returns
     -------
     xarray.Dataset
         ``value``, ``stderr`` (other dims, ``parameter``), ``covariance`` (other
         dims, ``parameter``, ``parameter_2``), ``fitted`` (the dims of ``data``),
-        ``chi_square``, ``reduced_chi_square``, ``r_squared``, ``converged``
-        (other dims) and ``degrees_of_freedom``; the units of each parameter
-        are in the ``parameter_units`` coordinate. ``r_squared`` is NaN where
-        the data along ``dim`` are constant (R^2 is then undefined).
+        ``chi_square``, ``reduced_chi_square``, ``r_squared``, ``converged``,
+        ``reason`` (other dims) and ``degrees_of_freedom`` (points along ``dim``
+        minus free parameters); the units of each parameter are in the
+        ``parameter_units`` coordinate and ``parameter_fixed`` marks the fixed
+        ones. ``converged`` is False, with ``reason`` saying why, where the
+        optimiser failed or left parameters undetermined (all numbers NaN), or
+        where a free parameter sits at a bound (``|value - bound| <= BOUND_RTOL *
+        max(|bound|, |start|)``) or has a standard error above
+        ``HUGE_RELATIVE_STDERR * |value|`` (the fit is kept, finite); ``reason`` is
+        ``""`` where converged. ``r_squared`` is NaN where the data along ``dim`` are
+        constant (R^2 is then undefined); ``chi_square`` is finite wherever a fit
+        was kept.
     """
-    t, y, sigma_rows, start, lower, upper = _checked_inputs(data, law, dim, sigma, p0, bounds)
+    t, y, sigma_rows, start, lower, upper, held = _checked_inputs(data, law, dim, sigma, p0, bounds, fixed)
     weighted = sigma_rows is not None
     w = 1.0 / sigma_rows**2 if weighted else np.ones_like(y)
     n_points, n_times = y.shape
     n_par = len(law.parameters)
+    free = np.isnan(held)
+    names = np.array(law.parameters)[free]
+    lower, upper = lower[free], upper[free]
+
+    def model(times, *free_values):
+        full = held.copy()
+        full[free] = free_values
+        return law.function(times, *full)
+
     value = np.full((n_points, n_par), np.nan)
     covariance = np.full((n_points, n_par, n_par), np.nan)
     fitted = np.full((n_points, n_times), np.nan)
     converged = np.zeros(n_points, dtype=bool)
+    reason = np.full(n_points, "", dtype=object)
+    needs_start = any(start[k] is None for k in np.flatnonzero(free))
     for i in range(n_points):
-        from_data = law.start(t, y[i], w[i]) if None in start else start
-        guess = np.array([from_data[k] if given is None else given for k, given in enumerate(start)])
+        from_data = law.start(t, y[i], w[i]) if needs_start else start
+        guess = np.array([from_data[k] if given is None else given for k, given in enumerate(start)])[free]
         guess = np.clip(guess, lower, upper)  # a data-derived start outside user bounds moves onto them
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("error", OptimizeWarning)
                 popt, pcov = curve_fit(
-                    law.function, t, y[i], p0=guess, sigma=sigma_rows[i] if weighted else None,
+                    model, t, y[i], p0=guess, sigma=sigma_rows[i] if weighted else None,
                     absolute_sigma=weighted, bounds=(lower, upper), method="trf", x_scale="jac",
                 )
         except (RuntimeError, ValueError, OptimizeWarning, np.linalg.LinAlgError) as exc:
+            reason[i] = f"optimizer failed: {exc}"
             logger.warning("%s fit failed at point %d: %s", law.name, i, exc)
             continue
-        if not (np.all(np.isfinite(popt)) and _identifiable(pcov)):
+        curve = model(t, *popt)
+        if not (np.all(np.isfinite(popt)) and np.all(np.isfinite(curve)) and _identifiable(pcov)):
+            reason[i] = "parameters undetermined (non-finite or singular covariance)"
             logger.warning("%s fit at point %d left parameters undetermined (singular covariance)", law.name, i)
             continue
-        value[i], covariance[i], converged[i] = popt, pcov, True
-        fitted[i] = law.function(t, *popt)
-    dof = n_times - n_par
+        value[i] = held
+        value[i, free] = popt
+        covariance[i] = 0.0  # fixed parameters have no variance
+        covariance[i][np.ix_(free, free)] = pcov
+        fitted[i] = curve
+        reason[i] = _doubts(names, popt, np.sqrt(np.diag(pcov)), guess, lower, upper)
+        converged[i] = not reason[i]
+        if reason[i]:
+            logger.warning("%s fit at point %d not converged: %s", law.name, i, reason[i])
+    dof = n_times - int(free.sum())
     residual = y - fitted
     chi_square = (w * residual**2).sum(axis=1)
     total = ((y - y.mean(axis=1, keepdims=True)) ** 2).sum(axis=1)
@@ -279,7 +337,20 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
         r_squared = 1.0 - (residual**2).sum(axis=1) / total
     if not converged.all():
         logger.warning("%s: %d of %d fits failed (converged = False)", law.name, (~converged).sum(), n_points)
-    return _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared, converged)
+    return _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared,
+                   converged, reason, ~free)
+
+
+def _doubts(names, value, stderr, start, lower, upper) -> str:
+    """Why a finished fit is not to be trusted ("" if it is): free parameters at a bound or undetermined."""
+    doubts = []
+    for name, x, se, x0, lo, hi in zip(names, value, stderr, start, lower, upper):
+        for side, bound in (("lower", lo), ("upper", hi)):
+            if np.isfinite(bound) and abs(x - bound) <= BOUND_RTOL * max(abs(bound), abs(x0)):
+                doubts.append(f"{name} at its {side} bound {bound}")
+        if se > HUGE_RELATIVE_STDERR * abs(x):
+            doubts.append(f"{name} undetermined (stderr {se:.3g} > {HUGE_RELATIVE_STDERR:g} |value|, value {x:.3g})")
+    return "; ".join(doubts)
 
 
 def _identifiable(covariance: np.ndarray) -> bool:
@@ -297,8 +368,11 @@ def _identifiable(covariance: np.ndarray) -> bool:
     return bool(np.linalg.eigvalsh(covariance / np.outer(scale, scale)).min() > 1e-10)
 
 
-def _checked_inputs(data, law, dim, sigma, p0, bounds):
-    """Validate everything before any fit: times, data and sigma as (points, times), start, bounds."""
+def _checked_inputs(data, law, dim, sigma, p0, bounds, fixed):
+    """Validate everything before any fit: times, data and sigma as (points, times), start, bounds.
+
+    The last return value holds the fixed parameters' values, NaN for the free ones.
+    """
     if not isinstance(data, xr.DataArray):
         raise TypeError(f"data must be an xarray.DataArray, got {type(data).__name__}")
     if not isinstance(law, Law):
@@ -320,9 +394,15 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds):
     if not np.all(t >= 0):
         raise ValueError(f"data[{dim!r}] must be >= 0 for the {law.name} law, got {t.min()}")
     n_par = len(law.parameters)
-    if np.unique(t).size < n_par + 1:
+    fixed = _checked_names("fixed", fixed, law)
+    n_free = n_par - len(fixed)
+    if n_free == 0:
         raise ValueError(
-            f"data must hold at least {n_par + 1} distinct values of {dim!r} to fit the {n_par} parameters "
+            f"fixed must leave at least one parameter of the {law.name} law free, got all of {law.parameters}"
+        )
+    if np.unique(t).size < n_free + 1:
+        raise ValueError(
+            f"data must hold at least {n_free + 1} distinct values of {dim!r} to fit the {n_free} free parameters "
             f"of the {law.name} law, got {np.unique(t).size}"
         )
     if not law.t_positive and not np.any(t > 0):
@@ -344,13 +424,22 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds):
             raise ValueError(f"bounds[{name!r}] must have lower < upper, got {pair!r}")
         k = law.parameters.index(name)
         lower[k], upper[k] = lo, hi
+    held = np.full(n_par, np.nan)
+    for name, given in fixed.items():
+        k = law.parameters.index(name)
+        held[k] = check_real(f"fixed[{name!r}]", given)
+        if not lower[k] <= held[k] <= upper[k]:
+            raise ValueError(f"fixed[{name!r}] must lie within its bounds ({lower[k]}, {upper[k]}), got {given}")
     start = [None] * n_par
     for name, guess in _checked_names("p0", p0, law).items():
         k = law.parameters.index(name)
+        if name in fixed:
+            raise ValueError(f"p0[{name!r}] must not be given for a fixed parameter, got {guess} "
+                             f"with fixed[{name!r}] = {fixed[name]}")
         start[k] = check_real(f"p0[{name!r}]", guess)
         if not lower[k] <= start[k] <= upper[k]:
             raise ValueError(f"p0[{name!r}] must lie within its bounds ({lower[k]}, {upper[k]}), got {guess}")
-    return t, y, sigma_rows, start, lower, upper
+    return t, y, sigma_rows, start, lower, upper, held
 
 
 def _checked_names(field: str, mapping, law: Law) -> dict:
@@ -381,7 +470,8 @@ def _checked_sigma(sigma, data: xr.DataArray, dim: str) -> np.ndarray:
     return values
 
 
-def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared, converged):
+def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared, converged,
+            reason, is_fixed):
     data_units = data.attrs.get("units", "unknown")
     dim_units = data[dim].attrs.get("units", "unknown")
     units = [{"data": data_units, "dim": dim_units}.get(u, u) for u in law.parameter_units]
@@ -395,6 +485,9 @@ def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof
     coords["parameter_units"] = ("parameter", units, {"units": "1", "long_name": "units of each parameter"})
     coords["parameter_long_name"] = (
         "parameter", list(law.long_names), {"units": "1", "long_name": "meaning of each parameter"}
+    )
+    coords["parameter_fixed"] = (
+        "parameter", is_fixed, {"units": "1", "long_name": "parameter held fixed (stderr and covariance 0)"}
     )
     per_point = {"units": "1"}
     chi_units = "1" if weighted else f"({data_units})^2"
@@ -411,20 +504,18 @@ def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof
                        {"units": chi_units, "long_name": "chi-square: weighted sum of squared residuals"}),
         "reduced_chi_square": (other, (chi_square / dof).reshape(shape),
                                {"units": chi_units, "long_name": "chi-square per degree of freedom"}),
-        "degrees_of_freedom": ((), dof, {**per_point, "long_name": "points minus parameters"}),
+        "degrees_of_freedom": ((), dof, {**per_point, "long_name": "points minus free parameters"}),
         "r_squared": (other, r_squared.reshape(shape),
                       {**per_point, "long_name": "coefficient of determination R^2 (unweighted)"}),
         "converged": (other, converged.reshape(shape),
-                      {**per_point, "long_name": "fit converged with a finite covariance"}),
+                      {**per_point, "long_name": "fit converged, no free parameter at a bound or undetermined"}),
+        "reason": (other, reason.reshape(shape),
+                   {**per_point, "long_name": "why the fit did not converge (empty if it did)"}),
     }
-    attrs = {
-        "title": f"fit of the {law.name} law along {dim}",
-        "law": law.name,
-        "formula": law.formula,
-        "dim": dim,
-        "absolute_sigma": int(weighted),
-        "function": "scipy.optimize.curve_fit (method trf)",
-        "software": "mesocompaction",
-        "version": __version__,
-    }
+    attrs = provenance(
+        f"fit of the {law.name} law along {dim}", "montecarlo.fit.fit_law",
+        law=law.name, formula=law.formula, dim=dim, absolute_sigma=int(weighted),
+        optimizer="scipy.optimize.curve_fit (method trf)",
+        bound_rtol=BOUND_RTOL, huge_relative_stderr=HUGE_RELATIVE_STDERR,
+    )
     return xr.Dataset(variables, coords=coords, attrs=attrs)

@@ -51,7 +51,7 @@ def main():
         strain_rate=prm["strain_rate"], unload_strain_rate=prm["unload_strain_rate"],
         sample_every=prm["sample_every"], progress=True)
     wall = time.perf_counter() - t0
-    fit = dem_link.fit_stretched_exponential(hist, fixed={"mu": 1.0, "beta": 0.3})
+    fit = dem_link.fit_stretched_exponential(hist, fixed={"tau": 1.0, "beta": 0.3})
     free = dem_link.fit_stretched_exponential(hist)
     save_reference(hist, traces, args.out, extra_attrs={
         "script": "scripts/make_dem_reference.py", "wall_time_s": round(wall, 1),
@@ -60,10 +60,10 @@ def main():
     print(f"wrote {args.out}: {size / 1e6:.2f} MB, wall time {wall:.0f} s")
     print(hist["phi_J"].to_pandas().round(4))
     print(hist["coordination_J"].to_pandas().round(2))
-    print("stretched exponential with the seed's shape (mu = 1, beta = 0.3 fixed):")
-    print(fit["value"].to_pandas(), fit["stderr"].to_pandas(), sep="\n")
+    print("stretched exponential with the seed's shape (tau = 1, beta = 0.3 fixed):")
+    print(fit["value"].to_pandas(), fit["stderr"].to_pandas(), fit["reason"].to_pandas(), sep="\n")
     print("all four parameters free (ill-conditioned with 10 cycles):")
-    print(free["value"].to_pandas(), free["stderr"].to_pandas(), sep="\n")
+    print(free["value"].to_pandas(), free["stderr"].to_pandas(), free["reason"].to_pandas(), sep="\n")
 
 
 if __name__ == "__main__":

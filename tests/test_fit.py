@@ -46,6 +46,8 @@ def test_true_values_within_three_standard_errors(law, weighted):
     data = synthetic(law, realizations, seed=2024)
     result = getattr(fit, law)(data, sigma=NOISE if weighted else None)
     assert bool(result.converged.all())
+    assert set(result.reason.values.tolist()) == {""}
+    assert bool(np.isfinite(result.chi_square).all())
     truth = xr.DataArray(list(TRUE[law]), dims="parameter", coords={"parameter": result.parameter})
     z = (result.value - truth) / result.stderr
     coverage = (abs(z) < 3).mean("realization")
@@ -99,6 +101,8 @@ def test_a_failed_fit_is_flagged_not_silent(caplog):
     with caplog.at_level(logging.WARNING, logger="montecarlo.fit"):
         result = fit.knight(data, sigma=NOISE)
     assert result.converged.values.tolist() == [True, False]
+    assert result.reason.values.tolist()[0] == ""
+    assert "undetermined" in result.reason.values.tolist()[1]
     assert np.isfinite(result.value.isel(run=0)).all()
     for name in ("value", "stderr", "covariance", "fitted", "chi_square", "r_squared"):
         assert np.isnan(result[name].isel(run=1)).all(), name
@@ -118,12 +122,66 @@ def test_result_is_labelled_and_round_trips(tmp_path):
     xr.testing.assert_identical(xr.load_dataset(path), result)
 
 
-def test_user_start_and_bounds():
+def test_a_fit_at_a_bound_is_kept_but_not_converged(caplog):
     data = synthetic("kww", 1, seed=7).isel(realization=0)
-    result = fit.kww(data, sigma=NOISE, p0={"beta": 0.3}, bounds={"beta": (0.2, 0.5)})
-    assert bool(result.converged)
-    # True beta (0.55) lies outside the bounds: the fit ends on the upper one.
-    assert float(result.value.sel(parameter="beta")) == pytest.approx(0.5, abs=1e-6)
+    with caplog.at_level(logging.WARNING, logger="montecarlo.fit"):
+        result = fit.kww(data, sigma=NOISE, p0={"beta": 0.3}, bounds={"beta": (0.2, 0.5)})
+    # True beta (0.55) lies outside the bounds: the best fit within them ends on the
+    # upper one, which the data did not choose.
+    assert not bool(result.converged)
+    assert str(result.reason.values) == "beta at its upper bound 0.5"
+    assert float(result.value.sel(parameter="beta")) == pytest.approx(0.5, rel=fit.BOUND_RTOL)
+    # The constrained fit is kept, so every summary is finite.
+    for name in ("value", "stderr", "covariance", "fitted", "chi_square", "reduced_chi_square", "r_squared"):
+        assert bool(np.isfinite(result[name]).all()), name
+    assert "beta at its upper bound 0.5" in caplog.text
+
+
+def test_doubt_rules_at_a_bound_and_huge_stderr():
+    # The rules of fit_law's converged flag, checked directly: no well-posed series of the
+    # shipped laws lands on a huge-but-finite standard error.
+    doubts = fit._doubts
+    args = dict(names=["tau", "b"], lower=np.array([0.0, -np.inf]), upper=np.array([np.inf, np.inf]))
+    # A bound at 0 takes its scale from the starting value: 1e-6 * 300.
+    assert doubts(value=np.array([2e-4, 1.0]), stderr=np.array([1e-4, 1.0]), start=np.array([300.0, 1.0]), **args) \
+        == "tau at its lower bound 0.0"
+    assert doubts(value=np.array([4e-4, 1.0]), stderr=np.array([1e-4, 1.0]), start=np.array([300.0, 1.0]), **args) == ""
+    assert doubts(value=np.array([10.0, 1e-3]), stderr=np.array([1.0, 1.1]), start=np.array([300.0, 1.0]), **args) \
+        == "b undetermined (stderr 1.1 > 1000 |value|, value 0.001)"
+
+
+def test_fixed_parameters_stay_at_their_value_with_zero_stderr():
+    data = synthetic("kww", 50, seed=9)
+    tau = TRUE["kww"][2]
+    result = fit.kww(data, sigma=NOISE, fixed={"tau": tau})
+    assert bool(result.converged.all())
+    assert bool((result.value.sel(parameter="tau") == tau).all())
+    assert bool((result.stderr.sel(parameter="tau") == 0).all())
+    covariance = result.covariance
+    assert bool((covariance.sel(parameter="tau") == 0).all() and (covariance.sel(parameter_2="tau") == 0).all())
+    assert int(result.degrees_of_freedom) == TAPS.size - 3
+    assert result.parameter_fixed.values.tolist() == [False, False, True, False]
+    free = result.sel(parameter=["rho_inf", "rho_0", "beta"])
+    truth = xr.DataArray([TRUE["kww"][k] for k in (0, 1, 3)], dims="parameter", coords={"parameter": free.parameter})
+    # Gaussian errors, fixed seed: each free parameter within 3 standard errors of the truth
+    # in at least 95 % of the 50 fits (|z| < 3 has probability 0.9973 for a right covariance).
+    coverage = (abs(free.value - truth) / free.stderr < 3).mean("realization")
+    assert bool((coverage >= 0.95).all()), coverage.to_series().to_dict()
+
+
+def test_any_dim_name_with_a_law_of_ones_own():
+    line = fit.Law(
+        name="line", formula="y(x) = a + b x", parameters=("a", "b"), long_names=("intercept", "slope"),
+        parameter_units=("data", "data"), function=lambda x, a, b: a + b * x,
+        start=lambda x, y, w: [0.0, 0.0], bounds=((-np.inf, np.inf), (-np.inf, np.inf)),
+    )
+    x = np.linspace(0.1, 1.0, 12)
+    noise = 0.01 * np.random.default_rng(10).standard_normal(x.size)
+    data = xr.DataArray(2.0 + 0.5 * x + noise, dims="phi", coords={"phi": x})
+    result = fit.fit_law(data, line, dim="phi", sigma=0.01, fixed={"b": 0.5})
+    assert bool(result.converged) and result.fitted.dims == ("phi",)
+    assert float(result.value.sel(parameter="a")) == pytest.approx(2.0, abs=3 * float(result.stderr.sel(parameter="a")))
+    assert float(result.stderr.sel(parameter="b")) == 0.0
 
 
 @pytest.mark.parametrize(
@@ -145,6 +203,13 @@ def test_user_start_and_bounds():
         (lambda d: fit.knight(d, bounds={"B": (2.0, 1.0)}), ValueError, r"bounds\['B'\] must have lower < upper"),
         (lambda d: fit.knight(d, bounds={"B": 1.0}), ValueError, r"bounds\['B'\] must be a \(lower, upper\) pair"),
         (lambda d: fit.fit_law(d, "knight"), TypeError, "law must be a montecarlo.fit.Law"),
+        (lambda d: fit.knight(d, fixed={"rho": 0.6}), ValueError, "fixed must be keyed by parameters"),
+        (lambda d: fit.knight(d, fixed={"tau": float("nan")}), ValueError, r"fixed\['tau'\] must not be NaN"),
+        (lambda d: fit.knight(d, fixed={"tau": -1.0}), ValueError, r"fixed\['tau'\] must lie within its bounds"),
+        (lambda d: fit.knight(d, p0={"tau": 5.0}, fixed={"tau": 5.0}), ValueError,
+         r"p0\['tau'\] must not be given for a fixed parameter"),
+        (lambda d: fit.loglinear(d.isel(tap=slice(1, None)), fixed={"a": 0.6, "b": 0.0}), ValueError,
+         "fixed must leave at least one parameter of the loglinear law free"),
     ],
 )
 def test_bad_input(call, error, words):

@@ -81,6 +81,7 @@ def test_shear_jamming(sheared):
     assert np.all(np.isfinite(eps)) and np.all(eps > 0) and np.all(eps < 0.4)
     assert np.all(np.diff(eps) < 0)
     fit = fit_shear_law(ser["phi"].values, eps, phi_j0=phi_j0, fixed={"alpha": 1.37})
-    val, err = fit["value"].values, fit["stderr"].values
-    assert np.all(np.isfinite(val)) and np.all(err[:2] > 0)
-    assert val[0] < ser["phi"].values.min()  # phi_SJ below every sheared phi
+    free = fit.sel(parameter=["phi_sj", "eps_0"])
+    assert bool(fit.converged), str(fit.reason.values)
+    assert np.all(np.isfinite(fit.value)) and np.all(free.stderr > 0)
+    assert float(fit.value.sel(parameter="phi_sj")) < ser["phi"].values.min()  # phi_SJ below every sheared phi

@@ -17,8 +17,7 @@ import dem_link
 from dem_link import (CyclicCompression, DeviatoricShear, DiagonalStrain, prepare,
                       random_packing, resume, run)
 from dem_link.jamming import (fit_shear_law, fit_stretched_exponential, jamming_points,
-                              shear_jamming_law, shear_jamming_strain,
-                              stretched_exponential)
+                              shear_jamming_law, shear_jamming_strain)
 from dem_link.protocols import STAGE_LOAD, STAGE_UNLOAD
 
 
@@ -178,23 +177,91 @@ def test_jamming_points_on_synthetic_trace():
     assert shear_jamming_strain(tr, threshold=1e-5) == pytest.approx(0.1 + 1e-3, abs=1e-9)
 
 
-def test_fits_recover_known_parameters():
-    rng = np.random.default_rng(0)
-    m = np.arange(1, 31)
+def kww_history(true, cycles, noise, seed):
+    """A jamming-point history over (phi_max, cycle) from the stretched exponential, with
+    Gaussian errors of standard deviation ``noise`` recorded as ``phi_J_stderr``."""
+    from montecarlo.fit import LAWS
+    rng = np.random.default_rng(seed)
+    m = np.arange(1, cycles + 1)
+    phi_j = np.array([LAWS["kww"].function(m, *p) for p in true]) + noise * rng.standard_normal((len(true), m.size))
+    dims = ("phi_max", "cycle")
+    return xr.Dataset(
+        {"phi_J": (dims, phi_j, {"units": "1", "long_name": "jamming volume fraction"}),
+         "phi_J_stderr": (dims, np.full_like(phi_j, noise), {"units": "1", "long_name": "standard error of phi_J"})},
+        coords={"phi_max": ("phi_max", [0.7, 0.8][:len(true)], {"units": "1", "long_name": "phi_max"}),
+                "cycle": ("cycle", m, {"units": "1", "long_name": "cycle number"})})
+
+
+def test_stretched_exponential_fit_has_the_montecarlo_layout():
+    from montecarlo import fit
+    true = [(0.668, 0.656, 2.0, 0.6), (0.672, 0.660, 3.0, 0.5)]  # rho_inf, rho_0, tau, beta
+    hist = kww_history(true, cycles=30, noise=2e-5, seed=0)
+    result = fit_stretched_exponential(hist)
+    layout = fit.kww(hist.phi_J, dim="cycle", sigma=hist.phi_J_stderr)
+    assert set(result.data_vars) == set(layout.data_vars)
+    assert {name: result[name].dims for name in result.data_vars} == {
+        name: layout[name].dims for name in layout.data_vars}
+    assert result.value.dims == ("phi_max", "parameter")
+    assert result.covariance.dims == ("phi_max", "parameter", "parameter_2")
+    assert result.parameter.values.tolist() == ["rho_inf", "rho_0", "tau", "beta"]
+    assert result.attrs["absolute_sigma"] == 1  # the history's error bars were used
+    assert result.attrs["function"] == "dem_link.fit_stretched_exponential"
+    assert result.attrs["software"] == "mesocompaction"
+    # Well-posed (30 cycles, noise 2e-5 against a 0.012 rise), Gaussian errors, fixed
+    # seed: converged, every parameter within 3 standard errors of the truth.
+    assert bool(result.converged.all()) and set(result.reason.values.tolist()) == {""}
+    truth = xr.DataArray(true, dims=("phi_max", "parameter"), coords={"parameter": result.parameter})
+    z = (result.value - truth) / result.stderr
+    assert bool((abs(z) < 3).all()), z.values
+
+
+def test_stretched_exponential_fit_at_a_bound_is_flagged():
+    # Sharper than beta's upper bound (5): the best fit ends on the bound.
+    hist = kww_history([(0.668, 0.656, 3.0, 8.0)], cycles=15, noise=1e-5, seed=3).isel(phi_max=0)
+    result = fit_stretched_exponential(hist)
+    assert not bool(result.converged)
+    assert str(result.reason.values) == "beta at its upper bound 5.0"
+    assert float(result.value.sel(parameter="beta")) == pytest.approx(5.0)
+    assert bool(np.isfinite(result.chi_square))
+
+
+def test_stretched_exponential_fixed_parameters():
     true = (0.668, 0.656, 1.0, 0.3)
-    noise = 2e-5
-    y = stretched_exponential(m, *true) + rng.normal(0, noise, m.size)
-    hist = xr.Dataset({"phi_J": ("cycle", y)}, coords={"cycle": m})
-    fit = fit_stretched_exponential(hist, fixed={"mu": 1.0})
-    val, err = fit["value"].values, fit["stderr"].values
-    assert err[2] == 0.0 and np.all(err[[0, 1, 3]] > 0)
-    # basis: the truth lies within 4 standard errors (a 4-sigma deviation is ~6e-5 likely)
-    assert np.all(np.abs(val - true) <= 4 * err + 1e-15)
+    hist = kww_history([true], cycles=30, noise=2e-5, seed=0).isel(phi_max=0)
+    result = fit_stretched_exponential(hist, fixed={"tau": 1.0, "beta": 0.3})
+    assert result.value.sel(parameter=["tau", "beta"]).values.tolist() == [1.0, 0.3]
+    assert result.stderr.sel(parameter=["tau", "beta"]).values.tolist() == [0.0, 0.0]
+    assert int(result.degrees_of_freedom) == 30 - 2
+    assert bool(result.converged)
+    free = result.sel(parameter=["rho_inf", "rho_0"])
+    assert bool((abs(free.value - list(true[:2])) < 3 * free.stderr).all())
+    with pytest.raises(ValueError, match=r"fixed must be keyed by parameters of the kww law"):
+        fit_stretched_exponential(hist, fixed={"mu": 1.0})
+    with pytest.raises(ValueError, match=r"history\['phi_J'\] must be finite"):
+        fit_stretched_exponential(hist.where(hist.cycle != 4))
+
+
+def test_shear_law_fit_through_the_engine():
+    truth = {"phi_j0": 0.66, "phi_sj": 0.63, "eps_0": 0.08, "alpha": 1.37}
+    rng = np.random.default_rng(0)
     phi = np.linspace(0.64, 0.655, 16)
-    eps = shear_jamming_law(phi, 0.66, 0.63, 0.08, 1.37) * (1 + rng.normal(0, 1e-3, phi.size))
-    f2 = fit_shear_law(phi, eps, phi_j0=0.66)
-    assert np.all(np.abs(f2["value"].values - [0.63, 0.08, 1.37])
-                  <= 4 * f2["stderr"].values + 1e-12)
+    noise = 1e-4
+    eps = shear_jamming_law(phi, *truth.values()) + noise * rng.standard_normal(phi.size)
+    eps[3] = np.nan  # a packing that did not jam by max_strain: left out of the fit
+    result = fit_shear_law(phi, eps, phi_j0=0.66, sigma=noise)
+    assert result.parameter.values.tolist() == list(truth)
+    assert result.value.dims == ("parameter",) and result.fitted.dims == ("phi",)
+    assert result.sizes["phi"] == 15 and int(result.degrees_of_freedom) == 15 - 3
+    assert bool(result.converged) and str(result.reason.values) == ""
+    assert float(result.value.sel(parameter="phi_j0")) == 0.66
+    assert float(result.stderr.sel(parameter="phi_j0")) == 0.0
+    # Gaussian errors, fixed seed: the free parameters within 3 standard errors.
+    z = (result.value - list(truth.values())) / result.stderr
+    assert bool((abs(z.drop_sel(parameter="phi_j0")) < 3).all()), z.values
+    held = fit_shear_law(phi, eps, phi_j0=0.66, sigma=noise, fixed={"alpha": 1.37})
+    assert float(held.value.sel(parameter="alpha")) == 1.37
+    assert float(held.stderr.sel(parameter="alpha")) == 0.0
+    assert bool(held.converged)
 
 
 def test_shipped_reference():
