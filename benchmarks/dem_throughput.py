@@ -28,12 +28,12 @@ from dem_link import Material, Packing, Simulation, prepare, random_packing
 from dem_link import _kernels
 
 
-def states(n):
-    dense = prepare(random_packing(n=n, phi=0.3, seed=1), phi=0.70, relax_steps=0)
+def states(n_spheres):
+    dense = prepare(random_packing(n_spheres=n_spheres, phi=0.3, seed=1), phi=0.70, relax_steps=0)
     dense = prepare(dense.with_material(Material(gamma_b=20.0)), phi=0.70, relax_steps=5000)
     dense = dense.with_material(Material())
-    gas = random_packing(n=n, phi=0.30, seed=2)
-    v = np.random.default_rng(3).normal(0.0, 1.0, (n, 3))
+    gas = random_packing(n_spheres=n_spheres, phi=0.30, seed=2)
+    v = np.random.default_rng(3).normal(0.0, 1.0, (n_spheres, 3))
     gas = Packing(radii=gas.radii, positions=gas.positions, velocities=v, box=gas.box,
                   material=gas.material)
     return {"0.70": dense, "0.30": gas}
@@ -59,17 +59,17 @@ def bench(p, threads, steps, repeats=3):
         _kernels.build_neighbours(sim.pos, sim.radius, sim.box, sim.skin, sim.rc_max,
                                   sim.nbr, sim.nn)
     t_build = (time.perf_counter() - t) / reps
-    return {"pps": p.n * steps / wall, "wall": wall, "rebuilds": nreb,
+    return {"pps": p.n_spheres * steps / wall, "wall": wall, "rebuilds": nreb,
             "nsearch": nreb * t_build, "pairs": float(sim.nn.mean()),
             "z": sim.measure()["coordination_all"]}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=2197)
+    ap.add_argument("--n-spheres", type=int, default=2197)
     ap.add_argument("--steps", type=int, default=4000)
     args = ap.parse_args()
-    st = states(args.n)
+    st = states(args.n_spheres)
     load0 = os.getloadavg()[0]
     maxt = min(2, numba.config.NUMBA_NUM_THREADS)
     rows = []
@@ -79,7 +79,7 @@ def main():
             r = bench(p, th, args.steps)
             base.setdefault(phi, r["pps"])
             rows.append((phi, th, r, r["pps"] / base[phi]))
-    lines = [f"DEM throughput, N = {args.n}, default step "
+    lines = [f"DEM throughput, N = {args.n_spheres}, default step "
              f"({dem_link.Material().default_time_step():.3g} s), {args.steps} steps, "
              f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} cores visible, "
              f"best of 3; 1-min load average {load0:.2f} before and "
@@ -95,7 +95,7 @@ def main():
                      f"({100 * r['nsearch'] / r['wall']:.0f} %) |")
     try:
         ref = dem_link.load_reference()
-        lines += ["", f"Shipped reference history (N = {ref.attrs['n_particles']}, "
+        lines += ["", f"Shipped reference history (N = {ref.attrs['n_spheres']}, "
                   f"{ref.sizes['cycle']} cycles x {ref.sizes['phi_max']} amplitudes): "
                   f"wall time {ref.attrs.get('wall_time_s', 'n/a')} s "
                   f"(scripts/make_dem_reference.py, 1 thread)."]

@@ -3,14 +3,14 @@
 Quick start::
 
     from dem_link import random_packing, CyclicCompression, run, jamming_points
-    p = random_packing(n=500, phi=0.3, seed=1)
+    p = random_packing(n_spheres=500, phi=0.3, seed=1)
     res = run(p, CyclicCompression(phi_min=0.6, phi_max=0.72, cycles=3, strain_rate=1e3))
     jamming_points(res.trace)          # phi_J of each unloading
 """
 
 from .material import SAFETY_FACTOR, Material
 from .packing import Packing, random_packing, sphere_volume, volume_fraction
-from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain
+from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain, Stage
 from .simulation import BlowUpError, RunResult, Simulation, prepare, resume, run
 from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law, shear_jamming_series,
                       fit_stretched_exponential, jamming_points, shear_jamming_strain,
@@ -19,7 +19,7 @@ from .reference import load_reference, save_reference
 
 __all__ = [
     "Material", "SAFETY_FACTOR", "Packing", "random_packing", "sphere_volume", "volume_fraction",
-    "CyclicCompression", "DeviatoricShear", "DiagonalStrain",
+    "CyclicCompression", "DeviatoricShear", "DiagonalStrain", "Stage",
     "Simulation", "run", "resume", "prepare", "RunResult", "BlowUpError",
     "P_STAR_THRESHOLD", "jamming_points", "shear_jamming_strain", "cyclic_history",
     "fit_stretched_exponential", "fit_shear_law", "shear_law",

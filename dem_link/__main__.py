@@ -18,7 +18,7 @@ from dem_link.plotting import plot_history
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m dem_link", description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=300, help="number of spheres (default 300)")
+    ap.add_argument("--n-spheres", type=int, default=300, help="number of spheres (default 300)")
     ap.add_argument("--cycles", type=int, default=3, help="compression cycles (default 3)")
     ap.add_argument("--phi-min", type=float, default=0.60)
     ap.add_argument("--phi-max", type=float, nargs="+", default=[0.72])
@@ -33,7 +33,7 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    p = dem_link.random_packing(n=args.n, phi=0.3, seed=args.seed)
+    p = dem_link.random_packing(n_spheres=args.n_spheres, phi=0.3, seed=args.seed)
     p = dem_link.prepare(p, phi=args.phi_min)
     hist, traces = dem_link.cyclic_history(
         p, phi_min=args.phi_min, phi_max=args.phi_max, cycles=args.cycles,
@@ -41,7 +41,7 @@ def main(argv=None):
         progress=not args.quiet)
     hist.to_netcdf(out / "dem_history.nc")
     plot_history(traces, hist, out / "dem_history.png")
-    print(f"N={args.n}, {args.cycles} cycles, phi_min={args.phi_min}, "
+    print(f"N={args.n_spheres}, {args.cycles} cycles, phi_min={args.phi_min}, "
           f"phi_max={args.phi_max}: {time.perf_counter() - t0:.1f} s")
     print(hist["phi_J"].to_pandas().round(4).to_string())
     print(f"wrote {out / 'dem_history.nc'} and {out / 'dem_history.png'}")

@@ -25,7 +25,6 @@ import numbers
 import numpy as np
 import xarray as xr
 
-from landscape import __version__
 from _mesocompaction.checks import as_float_array, check_real
 from _mesocompaction.provenance import provenance
 from montecarlo.fit import Law, fit_law, kww
@@ -73,17 +72,18 @@ def _crossing_up(x, p, th):
 def jamming_points(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHOLD) -> xr.Dataset:
     """Jamming point of every unloading of a cyclic-compression trace.
 
-    Args:
-        trace (xarray.Dataset): trace from :func:`dem_link.run` with a
-            :class:`CyclicCompression` protocol.
-        threshold (float): [1] p* threshold (see the module docstring).
+    Parameters
+    ----------
+    trace : xarray.Dataset
+        Trace from :func:`dem_link.run` with a :class:`CyclicCompression` protocol.
+    threshold : float
+        p* threshold [1] (see the module docstring).
 
-    Returns:
-        xarray.Dataset over ``cycle``: ``phi_J``, ``coordination_J``,
-        ``p_slope`` (d p*/d phi fitted on the samples with th < p* < 1e3 th).
-
-    Example:
-        >>> # hist = jamming_points(run(packing, CyclicCompression(...)).trace)
+    Returns
+    -------
+    xarray.Dataset
+        Over ``cycle``: ``phi_J`` [1], ``coordination_J`` [1] and ``p_slope``
+        (d p*/d phi [1] fitted on the samples with th < p* < 1e3 th).
     """
     threshold = check_real("threshold", threshold, positive=True)
     cyc = trace["cycle"].values
@@ -122,10 +122,10 @@ def jamming_points(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHOLD) ->
                                       "d p*/d phi just above jamming"})},
         coords={"cycle": ("cycle", cycles.astype(np.int64),
                           {"units": "1", "long_name": "cycle number M"})})
-    ds.attrs.update({k: v for k, v in trace.attrs.items()
-                     if k in ("version", "seed", "parameters", "n_particles", "dt")})
-    ds.attrs.update(title="DEM jamming-point history", software="mesocompaction.dem_link",
-                    function="dem_link.jamming_points", threshold=threshold)
+    ds.attrs.update(provenance(
+        "DEM jamming-point history", "dem_link.jamming_points", threshold=threshold,
+        **{k: v for k, v in trace.attrs.items()
+           if k in ("seed_entropy", "n_spheres", "dt", "parameters")}))
     return ds
 
 
@@ -145,12 +145,40 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
                    checkpoint_prefix=None) -> tuple[xr.Dataset, dict]:
     """Jamming-point histories for one or several over-compression amplitudes.
 
-    Every amplitude starts from the same ``packing``.
+    Every amplitude starts from the same ``packing``: a :class:`CyclicCompression`
+    from ``phi_min`` to each ``phi_max`` and back, ``cycles`` times, run by
+    :func:`dem_link.run`.
 
-    Returns:
-        (history, traces): ``history`` over (``phi_max``, ``cycle``) with the
-        variables of :func:`jamming_points`; ``traces`` maps each phi_max to
-        its trace Dataset.
+    Parameters
+    ----------
+    packing : Packing
+        The start of every amplitude's run, below every ``phi_max``.
+    phi_min : float
+        Lower turning point [1].
+    phi_max : float or sequence of float
+        Over-compression amplitudes [1].
+    cycles : int
+        Number of cycles M, >= 1.
+    strain_rate, unload_strain_rate : float
+        Volumetric strain rates of the loadings and unloadings [1/s] (see
+        :class:`CyclicCompression`).
+    sample_every : int
+        Recording interval [steps].
+    dt : float or None
+        Time step [s], default shortest contact time / 50.
+    threshold : float
+        p* threshold of the jamming point [1].
+    progress : bool
+        Show a progress bar.
+    checkpoint_prefix : str or None
+        Checkpoint each amplitude's run to ``<prefix>_<phi_max>.npz``.
+
+    Returns
+    -------
+    history : xarray.Dataset
+        Over (``phi_max``, ``cycle``), the variables of :func:`jamming_points`.
+    traces : dict
+        Maps each phi_max to its trace Dataset.
     """
     amps = np.atleast_1d(np.asarray(phi_max, dtype=float))
     hists, traces = [], {}
@@ -168,10 +196,10 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
     hist["phi_max"].attrs.update(units="1", long_name="over-compression amplitude phi_max")
     params = json.loads(traces[float(amps[0])].attrs["parameters"])
     params["protocol"]["phi_max"] = [float(a) for a in amps]
-    hist.attrs.update(title="DEM jamming-point history", software="mesocompaction.dem_link",
-                      function="dem_link.cyclic_history", version=__version__,
-                      seed=packing.seed, n_particles=packing.n, threshold=threshold,
-                      parameters=json.dumps(params))
+    hist.attrs.update(provenance(
+        "DEM jamming-point history", "dem_link.cyclic_history",
+        seed_entropy=packing.seed_entropy, n_spheres=packing.n_spheres, threshold=threshold,
+        parameters=json.dumps(params)))
     return hist, traces
 
 
@@ -370,9 +398,32 @@ def shear_jamming_series(packing: Packing, *, phi, strain_rate: float, max_strai
     ``strain_rate`` [1/s] up to ``max_strain``; the shear-jamming strain is
     where p* first rises above ``threshold`` (:func:`shear_jamming_strain`).
 
-    Returns:
-        Dataset over ``phi`` with ``eps_sj`` (NaN: not jammed by max_strain),
-        ``p_star_end`` and ``coordination_end`` (at the end of the shear).
+    Parameters
+    ----------
+    packing : Packing
+        The unjammed start of every shear.
+    phi : float or sequence of float
+        Volume fractions to shear at [1].
+    strain_rate : float
+        Deviatoric strain rate of the shear [1/s].
+    max_strain : float
+        Deviatoric strain at which the shear stops [1].
+    compress_rate : float
+        Volumetric strain rate of the compression to each phi [1/s].
+    relax_steps : int
+        Steps at fixed box before the shear [steps].
+    sample_every : int
+        Recording interval of the shear [steps].
+    threshold : float
+        p* threshold of shear jamming [1].
+    progress : bool
+        Show a progress bar for each shear.
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``phi``: ``eps_sj`` [1] (NaN: not jammed by max_strain), ``p_star_end``
+        and ``coordination_end`` [1] (at the end of the shear).
     """
     from .protocols import DeviatoricShear
     from .simulation import prepare
@@ -394,11 +445,10 @@ def shear_jamming_series(packing: Packing, *, phi, strain_rate: float, max_strai
          "coordination_end": ("phi", np.array(c_end), {"units": "1", "long_name":
                                                        "C* at the end of the shear"})},
         coords={"phi": ("phi", phis, {"units": "1", "long_name": "volume fraction"})},
-        attrs={"title": "DEM shear-jamming strains", "software": "mesocompaction.dem_link",
-               "function": "dem_link.shear_jamming_series", "version": __version__,
-               "seed": packing.seed, "threshold": threshold,
-               "parameters": json.dumps({"strain_rate": strain_rate, "max_strain": max_strain,
-                                         "compress_rate": compress_rate,
-                                         "relax_steps": relax_steps,
-                                         "material": packing.material.to_dict(),
-                                         "n": packing.n})})
+        attrs=provenance(
+            "DEM shear-jamming strains", "dem_link.shear_jamming_series",
+            seed_entropy=packing.seed_entropy, threshold=threshold,
+            parameters=json.dumps({"strain_rate": strain_rate, "max_strain": max_strain,
+                                   "compress_rate": compress_rate, "relax_steps": relax_steps,
+                                   "material": packing.material.to_dict(),
+                                   "n_spheres": packing.n_spheres})))

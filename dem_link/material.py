@@ -26,18 +26,27 @@ class Material:
     gamma_n d(delta)/dt`` (no friction, no cohesion beyond the dashpot), and a
     background viscous force ``-gamma_b v`` on every particle.
 
-    Attributes:
-        mean_radius (float): [m] mean radius, > 0.
-        polydispersity (float): [1] w = r_max / r_min, >= 1.
-        density (float): [kg/m^3] > 0.
-        k_n (float): [kg/s^2] normal spring stiffness, > 0.
-        gamma_n (float): [kg/s] normal contact viscosity, >= 0.
-        gamma_b (float): [kg/s] background viscosity, >= 0.
+    Parameters
+    ----------
+    mean_radius : float
+        Mean radius [m], > 0.
+    polydispersity : float
+        w = r_max / r_min [1], >= 1.
+    density : float
+        Density [kg/m^3], > 0.
+    k_n : float
+        Normal spring stiffness [kg/s^2], > 0.
+    gamma_n : float
+        Normal contact viscosity [kg/s], >= 0 (below critical damping of the
+        smallest spheres).
+    gamma_b : float
+        Background viscosity [kg/s], >= 0.
 
-    Example:
-        >>> m = Material()
-        >>> round(m.contact_time(m.r_min, m.r_min) * 1e7, 2)  # [1e-7 s]
-        1.02
+    Examples
+    --------
+    >>> m = Material()
+    >>> round(m.contact_time(m.r_min, m.r_min) * 1e7, 2)  # [1e-7 s]
+    1.02
     """
 
     mean_radius: float = 1e-3

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from _mesocompaction.checks import as_float_array, check_integer, check_real
-from _mesocompaction.seeding import as_seed_sequence
+from _mesocompaction.seeding import as_seed_sequence, seed_entropy
 
 from . import _kernels
 from .material import Material
@@ -31,18 +31,28 @@ def volume_fraction(radii, box) -> float:
 class Packing:
     """A snapshot of the DEM state (immutable; arrays are read-only copies).
 
-    Attributes:
-        radii (ndarray): (N,) [m] sphere radii, > 0.
-        positions (ndarray): (N, 3) [m] centres, wrapped into the box.
-        velocities (ndarray): (N, 3) [m/s] non-affine velocities (default 0).
-        box (ndarray): (3,) [m] lengths of the periodic box.
-        material (Material): contact law and density.
-        step (int): steps done since the packing was created.
-        time (float): [s] simulated time since creation.
-        forces (ndarray or None): (N, 3) [N] force at this state as used by the
-            integrator (kept so that a continuation is bit-for-bit exact);
-            recomputed when None.
-        seed (str): entropy of the seed that created the packing ("" if none).
+    Parameters
+    ----------
+    radii : ndarray
+        (N,) sphere radii [m], > 0.
+    positions : ndarray
+        (N, 3) centres [m], wrapped into the box.
+    box : ndarray
+        (3,) lengths of the periodic box [m].
+    material : Material
+        Contact law and density.
+    velocities : ndarray or None
+        (N, 3) non-affine velocities [m/s] (default 0).
+    step : int
+        Steps done since the packing was created.
+    time : float
+        Simulated time since creation [s].
+    forces : ndarray or None
+        (N, 3) force at this state as used by the integrator [N] (kept so that a
+        continuation is bit-for-bit exact); recomputed when None.
+    seed_entropy : str
+        The seed that created the packing, as ``_mesocompaction.seeding.seed_entropy``
+        writes it ("" if none).
     """
 
     radii: np.ndarray
@@ -53,7 +63,7 @@ class Packing:
     step: int = 0
     time: float = 0.0
     forces: np.ndarray | None = None
-    seed: str = ""
+    seed_entropy: str = ""
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -79,11 +89,11 @@ class Packing:
         set_(self, "velocities", vel)
         set_(self, "step", check_integer("step", self.step, minimum=0))
         set_(self, "time", check_real("time", self.time, nonnegative=True))
-        if not isinstance(self.seed, str):
-            raise TypeError(f"seed must be a str (the seed's entropy), got {self.seed!r}")
+        if not isinstance(self.seed_entropy, str):
+            raise TypeError(f"seed_entropy must be a str (the seed's entropy), got {self.seed_entropy!r}")
 
     @property
-    def n(self) -> int:
+    def n_spheres(self) -> int:
         """Number of spheres."""
         return self.radii.shape[0]
 
@@ -106,27 +116,38 @@ class Packing:
         return replace(self, velocities=None, forces=None)
 
 
-def random_packing(*, n: int, phi: float, material: Material | None = None,
+def random_packing(*, n_spheres: int, phi: float, material: Material | None = None,
                    seed=None) -> Packing:
-    """N spheres with radii uniform in [r_min, r_max], placed without overlap.
+    """Spheres with radii uniform in [r_min, r_max], placed without overlap.
 
     The radii are drawn first; the cubic box is sized so that the volume
     fraction is exactly ``phi``; spheres are then placed largest first by
     random sequential addition (periodic images respected).
 
-    Args:
-        n (int): number of spheres, >= 2.
-        phi (float): [1] volume fraction, 0 < phi <= 0.5 (denser random
-            placement is impossible in practice: compress instead).
-        material (Material): default the seed's material.
-        seed: int, numpy.random.SeedSequence or None.
+    Parameters
+    ----------
+    n_spheres : int
+        Number of spheres, >= 2.
+    phi : float
+        Volume fraction [1], 0 < phi <= 0.5 (denser random placement is
+        impossible in practice: compress instead).
+    material : Material or None
+        Default the seed's material.
+    seed : int, numpy.random.SeedSequence or None
+        Random seed; recorded as the packing's ``seed_entropy``.
 
-    Example:
-        >>> p = random_packing(n=100, phi=0.3, seed=1)
-        >>> round(p.phi, 6)
-        0.3
+    Returns
+    -------
+    Packing
+        At rest, ``step`` 0.
+
+    Examples
+    --------
+    >>> p = random_packing(n_spheres=100, phi=0.3, seed=1)
+    >>> round(p.phi, 6), p.n_spheres, p.seed_entropy
+    (0.3, 100, '1')
     """
-    n = check_integer("n", n, minimum=2)
+    n = check_integer("n_spheres", n_spheres, minimum=2)
     phi = check_real("phi", phi, positive=True)
     if phi > PHI_PLACE_MAX:
         raise ValueError(f"phi must be <= {PHI_PLACE_MAX} to place spheres at random "
@@ -154,4 +175,4 @@ def random_packing(*, n: int, phi: float, material: Material | None = None,
                          f"placed {placed} after {tried} random tries; start lower and compress")
     order = rng.permutation(n)
     return Packing(radii=radii[order], positions=pos[order], box=box, material=material,
-                   seed=str(ss.entropy))
+                   seed_entropy=seed_entropy(ss))

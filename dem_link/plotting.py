@@ -8,13 +8,18 @@ import numpy as np
 def plot_history(traces: dict, history, path=None):
     """Pressure p* and C* against phi for every cycle, and phi_J against the cycle.
 
-    Args:
-        traces: mapping phi_max -> trace Dataset (from :func:`dem_link.cyclic_history`).
-        history: Dataset with ``phi_J`` over (``phi_max``,) ``cycle``.
-        path: where to save the figure (PNG), or None.
+    Parameters
+    ----------
+    traces : dict
+        Mapping phi_max [1] -> trace Dataset (from :func:`dem_link.cyclic_history`).
+    history : xarray.Dataset
+        ``phi_J`` [1] over (``phi_max``,) ``cycle``.
+    path : path or None
+        Where to save the figure (PNG), or None.
 
-    Returns:
-        matplotlib Figure.
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import matplotlib
     if path is not None:

@@ -1,9 +1,9 @@
 """Deformation protocols: schedules of diagonal strain-rate tensors.
 
-A protocol expands into *segments*, each a constant diagonal strain-rate tensor
+A protocol expands into *stages*, each a constant diagonal strain-rate tensor
 ``rates`` [1/s] held for ``n_steps`` steps. Positive rates stretch an axis. The
-segments are fixed when the run starts (they depend only on the initial box
-and the time step), so a run resumes deterministically.
+stages are fixed when the run starts (they depend only on the initial box and
+the time step), so a run resumes deterministically.
 
 Strain measures recorded in the traces: volumetric strain
 ``eps_v = ln(V / V0)`` (negative in compression) and the deviatoric strain
@@ -20,18 +20,31 @@ from dataclasses import asdict, dataclass
 from _mesocompaction.checks import check_integer, check_real
 
 
+#: The integer code of a stage's driving (``Stage.kind``, the trace variable ``stage``).
 STAGES = {0: "load", 1: "unload", 2: "shear", 3: "strain"}
 STAGE_LOAD, STAGE_UNLOAD, STAGE_SHEAR, STAGE_STRAIN = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
-class Segment:
-    """Constant diagonal strain-rate tensor ``rates`` [1/s] for ``n_steps`` steps."""
+class Stage:
+    """A constant diagonal strain-rate tensor held for a number of steps.
+
+    Parameters
+    ----------
+    rates : tuple of 3 float
+        Diagonal strain rates (e_x, e_y, e_z) [1/s].
+    n_steps : int
+        Number of time steps.
+    cycle : int
+        Cycle number, counted from 1 (0 outside cyclic protocols).
+    kind : int
+        What the stage drives, a code of :data:`STAGES` (load, unload, shear, strain).
+    """
 
     rates: tuple
     n_steps: int
     cycle: int
-    stage: int
+    kind: int
 
 
 def _steps(strain: float, rate: float, dt: float) -> int:
@@ -46,20 +59,25 @@ class CyclicCompression:
     unloading to ``phi_min``; the first loading starts from the packing's
     volume fraction, which must be below ``phi_max``.
 
-    Attributes:
-        phi_min (float): [1] lower turning point, > 0.
-        phi_max (float): [1] upper turning point (over-compression), > phi_min.
-        cycles (int): number of cycles M >= 1.
-        strain_rate (float): [1/s] volumetric strain rate |d ln V / dt| > 0
-            (each axis at a third of it).
-        unload_strain_rate (float or None): [1/s] rate of the unloadings,
-            default ``strain_rate``. The jamming point is found on the
-            unloading; it needs a slow rate there: for the seed's material
-            phi_J from 1000 1/s lies about 0.004 below phi_J from 200 1/s.
+    Parameters
+    ----------
+    phi_min : float
+        Lower turning point [1], > 0.
+    phi_max : float
+        Upper turning point (over-compression) [1], > phi_min.
+    cycles : int
+        Number of cycles M, >= 1.
+    strain_rate : float
+        Volumetric strain rate |d ln V / dt| [1/s], > 0 (each axis at a third of it).
+    unload_strain_rate : float or None
+        Rate of the unloadings [1/s], default ``strain_rate``. The jamming point is
+        found on the unloading; it needs a slow rate there: for the seed's material
+        phi_J from 1000 1/s lies about 0.004 below phi_J from 200 1/s.
 
-    Example:
-        >>> CyclicCompression(phi_min=0.6, phi_max=0.7, cycles=2, strain_rate=500.0).cycles
-        2
+    Examples
+    --------
+    >>> CyclicCompression(phi_min=0.6, phi_max=0.7, cycles=2, strain_rate=500.0).cycles
+    2
     """
 
     phi_min: float
@@ -80,8 +98,8 @@ class CyclicCompression:
         set_(self, "cycles", check_integer("cycles", self.cycles, minimum=1))
         set_(self, "strain_rate", check_real("strain_rate", self.strain_rate, positive=True))
 
-    def segments(self, phi0: float, dt: float) -> list[Segment]:
-        """Segments for a packing at volume fraction ``phi0`` and step ``dt`` [s]."""
+    def stages(self, phi0: float, dt: float) -> list[Stage]:
+        """Stages for a packing at volume fraction ``phi0`` [1] and time step ``dt`` [s]."""
         if not phi0 < self.phi_max:
             raise ValueError(f"phi_max={self.phi_max} must exceed the packing's "
                              f"volume fraction {phi0:.6g}")
@@ -90,24 +108,27 @@ class CyclicCompression:
         out = []
         phi = phi0
         for m in range(1, self.cycles + 1):
-            out.append(Segment((-r, -r, -r), _steps(math.log(self.phi_max / phi),
-                                                     self.strain_rate, dt), m, STAGE_LOAD))
-            out.append(Segment((ur / 3.0,) * 3, _steps(math.log(self.phi_max / self.phi_min),
-                                                       ur, dt), m, STAGE_UNLOAD))
+            out.append(Stage((-r, -r, -r), _steps(math.log(self.phi_max / phi),
+                                                   self.strain_rate, dt), m, STAGE_LOAD))
+            out.append(Stage((ur / 3.0,) * 3, _steps(math.log(self.phi_max / self.phi_min),
+                                                     ur, dt), m, STAGE_UNLOAD))
             phi = self.phi_min
         return out
 
     def to_dict(self) -> dict:
-        return {"protocol": "CyclicCompression", **asdict(self)}
+        return {"kind": "CyclicCompression", **asdict(self)}
 
 
 @dataclass(frozen=True, kw_only=True)
 class DeviatoricShear:
     """Volume-conserving shear with strain-rate tensor ``(rate / sqrt 3) diag(1, 0, -1)``.
 
-    Attributes:
-        strain_rate (float): [1/s] rate of the deviatoric strain eps_d, > 0.
-        max_strain (float): [1] final deviatoric strain eps_d, > 0.
+    Parameters
+    ----------
+    strain_rate : float
+        Rate of the deviatoric strain eps_d [1/s], > 0.
+    max_strain : float
+        Final deviatoric strain eps_d [1], > 0.
     """
 
     strain_rate: float
@@ -118,22 +139,26 @@ class DeviatoricShear:
         set_(self, "strain_rate", check_real("strain_rate", self.strain_rate, positive=True))
         set_(self, "max_strain", check_real("max_strain", self.max_strain, positive=True))
 
-    def segments(self, phi0: float, dt: float) -> list[Segment]:
+    def stages(self, phi0: float, dt: float) -> list[Stage]:
+        """The one shear stage (time step ``dt`` [s]; ``phi0`` is not used)."""
         e = self.strain_rate / math.sqrt(3.0)
-        return [Segment((e, 0.0, -e), _steps(self.max_strain, self.strain_rate, dt), 0,
-                        STAGE_SHEAR)]
+        return [Stage((e, 0.0, -e), _steps(self.max_strain, self.strain_rate, dt), 0,
+                      STAGE_SHEAR)]
 
     def to_dict(self) -> dict:
-        return {"protocol": "DeviatoricShear", **asdict(self)}
+        return {"kind": "DeviatoricShear", **asdict(self)}
 
 
 @dataclass(frozen=True, kw_only=True)
 class DiagonalStrain:
     """A general constant diagonal strain-rate tensor held for ``duration``.
 
-    Attributes:
-        rates (tuple of 3 floats): [1/s] (e_x, e_y, e_z); zeros relax at fixed box.
-        duration (float): [s] > 0 (rounded to whole steps, at least one).
+    Parameters
+    ----------
+    rates : tuple of 3 float
+        Strain rates (e_x, e_y, e_z) [1/s]; zeros relax at fixed box.
+    duration : float
+        Duration [s], > 0 (rounded to whole steps, at least one).
     """
 
     rates: tuple
@@ -150,11 +175,12 @@ class DiagonalStrain:
         set_(self, "rates", tuple(check_real(f"rates[{i}]", r) for i, r in enumerate(rates)))
         set_(self, "duration", check_real("duration", self.duration, positive=True))
 
-    def segments(self, phi0: float, dt: float) -> list[Segment]:
-        return [Segment(self.rates, max(1, int(round(self.duration / dt))), 0, STAGE_STRAIN)]
+    def stages(self, phi0: float, dt: float) -> list[Stage]:
+        """The one stage (time step ``dt`` [s]; ``phi0`` is not used)."""
+        return [Stage(self.rates, max(1, int(round(self.duration / dt))), 0, STAGE_STRAIN)]
 
     def to_dict(self) -> dict:
-        return {"protocol": "DiagonalStrain", "rates": list(self.rates),
+        return {"kind": "DiagonalStrain", "rates": list(self.rates),
                 "duration": self.duration}
 
 
@@ -163,9 +189,15 @@ PROTOCOLS = {"CyclicCompression": CyclicCompression, "DeviatoricShear": Deviator
 
 
 def protocol_from_dict(d: dict):
-    """Inverse of ``protocol.to_dict()``."""
+    """Inverse of ``protocol.to_dict()``: its ``"kind"`` key names the class.
+
+    >>> protocol_from_dict(DeviatoricShear(strain_rate=1.0, max_strain=0.1).to_dict())
+    DeviatoricShear(strain_rate=1.0, max_strain=0.1)
+    """
     d = dict(d)
-    cls = PROTOCOLS[d.pop("protocol")]
+    kind = d.pop("kind", None)
+    if kind not in PROTOCOLS:
+        raise ValueError(f"protocol kind must be one of {sorted(PROTOCOLS)}, got {kind!r}")
     if "rates" in d:
         d["rates"] = tuple(d["rates"])
-    return cls(**d)
+    return PROTOCOLS[kind](**d)

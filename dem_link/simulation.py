@@ -19,13 +19,13 @@ import numba
 import numpy as np
 import xarray as xr
 
-from landscape import __version__
 from _mesocompaction.checks import check_integer, check_real
+from _mesocompaction.provenance import provenance
 
 from . import _kernels
 from .material import Material
 from .packing import Packing, volume_fraction
-from .protocols import STAGES, protocol_from_dict
+from .protocols import STAGES, Stage, protocol_from_dict
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +43,9 @@ SKIN_FRACTION = 0.5
 #: stops the run.
 BLOWUP_SPEED_FACTOR = 10.0
 
-CHECKPOINT_VERSION = 1
+#: Version 2: stages (``stages``, ``stage_index``, ``stage_done``), ``seed_entropy``
+#: and the protocol's ``"kind"`` key.
+CHECKPOINT_VERSION = 2
 
 #: Below this many spheres the kernels run on one thread: the work per step is
 #: too small to pay for the parallel regions (and on a busy machine waiting
@@ -72,9 +74,12 @@ def _kernel_threads(n_spheres: int):
 class BlowUpError(RuntimeError):
     """A run produced NaN or exploding energy; ``packing`` is the last good state.
 
-    Attributes:
-        packing (Packing): last good state (at the last sample point).
-        trace (xarray.Dataset or None): the samples up to that state.
+    Attributes
+    ----------
+    packing : Packing
+        Last good state (at the last sample point).
+    trace : xarray.Dataset or None
+        The samples up to that state.
     """
 
     def __init__(self, message, packing, trace=None):
@@ -86,19 +91,25 @@ class BlowUpError(RuntimeError):
 class Simulation:
     """A packing being integrated; the low-level stepping interface.
 
-    Args:
-        packing (Packing): initial state.
-        dt (float or None): [s] time step; default
-            ``material.default_time_step()`` (shortest contact time / 50). A step
-            above ``material.stability_bound()`` is refused.
-        skin (float or None): [m] Verlet skin, default 0.5 r_min.
+    Parameters
+    ----------
+    packing : Packing
+        Initial state.
+    dt : float or None
+        Time step [s]; default ``material.default_time_step()`` (shortest contact
+        time / 50). A step above ``material.stability_bound()`` is refused.
+    skin : float or None
+        Verlet skin [m], default 0.5 r_min.
+    allow_unstable : bool
+        Accept a step above the stability bound (only to test the blow-up guard).
 
-    Example:
-        >>> from dem_link import random_packing
-        >>> sim = Simulation(random_packing(n=64, phi=0.3, seed=0))
-        >>> sim.advance(10)
-        >>> sim.step
-        10
+    Examples
+    --------
+    >>> from dem_link import random_packing
+    >>> sim = Simulation(random_packing(n_spheres=64, phi=0.3, seed=0))
+    >>> sim.advance(10)
+    >>> sim.step
+    10
     """
 
     def __init__(self, packing: Packing, *, dt: float | None = None,
@@ -125,7 +136,7 @@ class Simulation:
             raise ValueError(
                 f"box={packing.box.min():.4g} m is smaller than twice the neighbour "
                 f"cutoff 2 (2 r_max + skin) = {2 * self.rc_max:.4g} m; use more spheres")
-        n = packing.n
+        n = packing.n_spheres
         self.radius = np.ascontiguousarray(packing.radii, dtype=np.float64)
         self.mass = mat.mass(self.radius)
         self.inv_mass = 1.0 / self.mass
@@ -134,7 +145,7 @@ class Simulation:
         self.box = np.array(packing.box, dtype=np.float64)
         self.step = packing.step
         self.time0 = packing.time - packing.step * dt
-        self.seed = packing.seed
+        self.seed_entropy = packing.seed_entropy
         self.vpred = np.zeros((n, 3))
         self.bounds = _kernels.chunk_bounds(n)
         self.fbuf = np.zeros((len(self.bounds) - 1, n, 3))
@@ -155,7 +166,8 @@ class Simulation:
 
     # -- state ---------------------------------------------------------------
     @property
-    def n(self) -> int:
+    def n_spheres(self) -> int:
+        """Number of spheres."""
         return self.pos.shape[0]
 
     @property
@@ -177,7 +189,8 @@ class Simulation:
         """Snapshot of the current state."""
         return Packing(radii=self.radius, positions=self.pos, velocities=self.vel,
                        box=self.box, material=self.material, step=self.step,
-                       time=max(self.time, 0.0), forces=self.force, seed=self.seed)
+                       time=max(self.time, 0.0), forces=self.force,
+                       seed_entropy=self.seed_entropy)
 
     _ARRAYS = ("pos", "vel", "force", "box", "nbr", "nn", "ref_s", "ref_box")
 
@@ -219,9 +232,12 @@ class Simulation:
     def advance(self, n_steps: int, rates=(0.0, 0.0, 0.0)) -> None:
         """Advance ``n_steps`` steps under the diagonal strain rate ``rates`` [1/s].
 
-        Raises :class:`BlowUpError` (state left as it was before the call) on
-        NaN or exploding velocities, ``RuntimeError`` when the box shrinks
-        below twice the neighbour cutoff.
+        Raises
+        ------
+        BlowUpError
+            On NaN or exploding velocities (state left as it was before the call).
+        RuntimeError
+            When the box shrinks below twice the neighbour cutoff.
         """
         n_steps = check_integer("n_steps", n_steps, minimum=0)
         if n_steps == 0:
@@ -230,7 +246,7 @@ class Simulation:
         grow = np.exp(rates * self.dt)
         saved = self.get_state()
         mat = self.material
-        with _kernel_threads(self.n):
+        with _kernel_threads(self.n_spheres):
             nbr, status, done, nreb = _kernels.run_steps(
                 self.pos, self.vel, self.force, self.vpred, self.radius, self.inv_mass,
                 self.box, rates, grow, mat.k_n, mat.gamma_n, mat.gamma_b, self.dt, n_steps,
@@ -255,7 +271,7 @@ class Simulation:
     # -- measurements ----------------------------------------------------------
     def measure(self, rates=(0.0, 0.0, 0.0)) -> dict:
         """Measurements of the current state (see :data:`TRACE_VARIABLES` for units)."""
-        n = self.n
+        n = self.n_spheres
         counts = np.zeros(n, np.int64)
         sig_c = np.zeros((3, 3))
         sig_k = np.zeros((3, 3))
@@ -325,10 +341,14 @@ TRACE_VARIABLES = {
 class RunResult:
     """Result of :func:`run`: the sampled trace, the final state, completeness.
 
-    Attributes:
-        trace (xarray.Dataset): measurements over the ``step`` dimension.
-        packing (Packing): state at the end (or where ``max_steps`` stopped).
-        complete (bool): False when stopped early by ``max_steps``.
+    Attributes
+    ----------
+    trace : xarray.Dataset
+        Measurements over the ``step`` dimension.
+    packing : Packing
+        State at the end (or where ``max_steps`` stopped).
+    complete : bool
+        False when stopped early by ``max_steps``.
     """
 
     trace: xr.Dataset
@@ -344,59 +364,59 @@ def _eps_d(strain):
 class _Runner:
     """Protocol driver shared by :func:`run` and :func:`resume`."""
 
-    def __init__(self, sim, protocol, config, segments, seg_index=0, seg_done=0,
+    def __init__(self, sim, protocol, config, stages, stage_index=0, stage_done=0,
                  samples=None, box0=None):
         self.sim = sim
         self.protocol = protocol
         self.config = config
-        self.segments = segments
-        self.seg_index = seg_index
-        self.seg_done = seg_done
+        self.stages = stages
+        self.stage_index = stage_index
+        self.stage_done = stage_done
         self.samples = samples if samples is not None else {k: [] for k in
                                                              TRACE_VARIABLES}
         self.samples.setdefault("step", [])
         self.box0 = sim.box.copy() if box0 is None else np.asarray(box0)
 
-    def record(self, seg):
+    def record(self, stage):
         sim = self.sim
-        m = sim.measure(rates=seg.rates)
+        m = sim.measure(rates=stage.rates)
         strain = np.log(sim.box / self.box0)
-        m.update(time=sim.time, cycle=seg.cycle, stage=seg.stage, strain=strain,
+        m.update(time=sim.time, cycle=stage.cycle, stage=stage.kind, strain=strain,
                  eps_v=float(strain.sum()), eps_d=float(_eps_d(strain)))
         for k in TRACE_VARIABLES:
             self.samples[k].append(m[k])
         self.samples["step"].append(sim.step)
 
     def total_steps(self):
-        return sum(s.n_steps for s in self.segments)
+        return sum(s.n_steps for s in self.stages)
 
     def done_steps(self):
-        return sum(s.n_steps for s in self.segments[:self.seg_index]) + self.seg_done
+        return sum(s.n_steps for s in self.stages[:self.stage_index]) + self.stage_done
 
     def go(self, *, progress, checkpoint, checkpoint_every_s, max_steps):
         sim = self.sim
         every = self.config["sample_every"]
         if not self.samples["step"]:
-            self.record(self.segments[0])
+            self.record(self.stages[0])
         bar = None
         if progress and _tqdm is not None:
             bar = _tqdm(total=self.total_steps(), initial=self.done_steps(), unit="step",
                         desc="dem", leave=False)
         budget = math.inf if max_steps is None else max_steps
         last_ckpt = _time.monotonic()
-        last_good = (sim.get_state(), self.seg_index, self.seg_done,
+        last_good = (sim.get_state(), self.stage_index, self.stage_done,
                      {k: len(v) for k, v in self.samples.items()})
         try:
-            while self.seg_index < len(self.segments) and budget > 0:
-                seg = self.segments[self.seg_index]
-                to_sample = every - (self.seg_done % every)
-                n = int(min(to_sample, seg.n_steps - self.seg_done, budget))
+            while self.stage_index < len(self.stages) and budget > 0:
+                stage = self.stages[self.stage_index]
+                to_sample = every - (self.stage_done % every)
+                n = int(min(to_sample, stage.n_steps - self.stage_done, budget))
                 try:
-                    sim.advance(n, seg.rates)
+                    sim.advance(n, stage.rates)
                 except BlowUpError as exc:
                     state, si, sd, lens = last_good
                     sim.set_state(state)
-                    self.seg_index, self.seg_done = si, sd
+                    self.stage_index, self.stage_done = si, sd
                     for k, ln in lens.items():
                         del self.samples[k][ln:]
                     if checkpoint is not None:
@@ -404,18 +424,18 @@ class _Runner:
                     raise BlowUpError(f"{exc}; run stopped at the last sample point "
                                       f"(step {sim.step})", sim.packing,
                                       self.trace()) from None
-                self.seg_done += n
+                self.stage_done += n
                 budget -= n
                 if bar is not None:
                     bar.update(n)
-                at_end = self.seg_done == seg.n_steps
-                if self.seg_done % every == 0 or at_end:
-                    self.record(seg)
-                    last_good = (sim.get_state(), self.seg_index, self.seg_done,
+                at_end = self.stage_done == stage.n_steps
+                if self.stage_done % every == 0 or at_end:
+                    self.record(stage)
+                    last_good = (sim.get_state(), self.stage_index, self.stage_done,
                                  {k: len(v) for k, v in self.samples.items()})
                 if at_end:
-                    self.seg_index += 1
-                    self.seg_done = 0
+                    self.stage_index += 1
+                    self.stage_done = 0
                 if (checkpoint is not None and checkpoint_every_s is not None
                         and _time.monotonic() - last_ckpt > checkpoint_every_s):
                     self.save(checkpoint)
@@ -423,7 +443,7 @@ class _Runner:
         finally:
             if bar is not None:
                 bar.close()
-        complete = self.seg_index >= len(self.segments)
+        complete = self.stage_index >= len(self.stages)
         if checkpoint is not None:
             self.save(checkpoint)
         if not complete:
@@ -455,19 +475,13 @@ class _Runner:
 
     def attrs(self) -> dict:
         sim = self.sim
-        return {
-            "title": "DEM trace",
-            "software": "mesocompaction.dem_link",
-            "version": __version__,
-            "function": "dem_link.run",
-            "seed": sim.seed,
-            "n_particles": sim.n,
-            "dt": sim.dt,
-            "parameters": json.dumps({
+        return provenance(
+            "DEM trace", "dem_link.run", seed_entropy=sim.seed_entropy,
+            n_spheres=sim.n_spheres, dt=sim.dt,
+            parameters=json.dumps({
                 "material": sim.material.to_dict(),
                 "protocol": self.protocol.to_dict(),
-                "dt": sim.dt, "skin": sim.skin, "n": sim.n, **self.config}),
-        }
+                "dt": sim.dt, "skin": sim.skin, "n_spheres": sim.n_spheres, **self.config}))
 
     # -- checkpoints ---------------------------------------------------------
     def save(self, path) -> None:
@@ -477,13 +491,13 @@ class _Runner:
         for k, v in self.samples.items():
             arrays[f"sample_{k}"] = np.array(v)
         meta = {"version": CHECKPOINT_VERSION, "step": sim.step,
-                "n_rebuilds": sim.n_rebuilds, "seg_index": self.seg_index,
-                "seg_done": self.seg_done, "dt": sim.dt, "skin": sim.skin,
-                "time0": sim.time0, "seed": sim.seed,
+                "n_rebuilds": sim.n_rebuilds, "stage_index": self.stage_index,
+                "stage_done": self.stage_done, "dt": sim.dt, "skin": sim.skin,
+                "time0": sim.time0, "seed_entropy": sim.seed_entropy,
                 "material": sim.material.to_dict(), "protocol": self.protocol.to_dict(),
                 "config": self.config,
-                "segments": [[list(s.rates), s.n_steps, s.cycle, s.stage]
-                             for s in self.segments]}
+                "stages": [[list(s.rates), s.n_steps, s.cycle, s.kind]
+                           for s in self.stages]}
         path = os.fspath(path)
         tmp = path + ".tmp.npz"
         np.savez(tmp, meta=np.array(json.dumps(meta)), radius=sim.radius,
@@ -497,34 +511,45 @@ def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: in
         allow_unstable: bool = False) -> RunResult:
     """Run ``protocol`` on ``packing`` and return the sampled trace.
 
-    Args:
-        packing (Packing): initial state (not modified).
-        protocol: :class:`CyclicCompression`, :class:`DeviatoricShear` or
-            :class:`DiagonalStrain`.
-        dt (float): [s] time step, default shortest contact time / 50.
-        sample_every (int): measure every this many steps of each segment
-            (and at the start and the end of every segment).
-        skin (float): [m] Verlet skin, default 0.5 r_min.
-        progress (bool): show a tqdm bar (silently none without tqdm).
-        checkpoint (path or None): write the full run state there (``.npz``)
-            every ``checkpoint_every_s`` seconds of wall time and at the end;
-            :func:`resume` continues it.
-        max_steps (int or None): stop after this many steps (checkpointed,
-            ``complete=False``).
-        allow_unstable (bool): accept a step above the stability bound (only
-            to test the blow-up guard).
+    Parameters
+    ----------
+    packing : Packing
+        Initial state (not modified).
+    protocol : CyclicCompression, DeviatoricShear or DiagonalStrain
+        The deformation to apply.
+    dt : float or None
+        Time step [s], default shortest contact time / 50.
+    sample_every : int
+        Measure every this many steps [steps] of each stage (and at the start and
+        the end of every stage).
+    skin : float or None
+        Verlet skin [m], default 0.5 r_min.
+    progress : bool
+        Show a tqdm bar (silently none without tqdm).
+    checkpoint : path or None
+        Write the full run state there (``.npz``) every ``checkpoint_every_s``
+        seconds of wall time and at the end; :func:`resume` continues it.
+    checkpoint_every_s : float or None
+        Wall-time interval between checkpoints [s]; None: only at the end.
+    max_steps : int or None
+        Stop after this many steps (checkpointed, ``complete=False``).
+    allow_unstable : bool
+        Accept a step above the stability bound (only to test the blow-up guard).
 
-    Returns:
-        RunResult: ``trace`` (Dataset over ``step``), final ``packing``, ``complete``.
+    Returns
+    -------
+    RunResult
+        ``trace`` (Dataset over ``step``), final ``packing``, ``complete``.
 
-    Example:
-        >>> from dem_link import random_packing, DiagonalStrain
-        >>> p = random_packing(n=64, phi=0.3, seed=0)
-        >>> res = run(p, DiagonalStrain(rates=(0, 0, 0), duration=1e-7), sample_every=10)
-        >>> int(res.trace.sizes["step"]) > 1
-        True
+    Examples
+    --------
+    >>> from dem_link import random_packing, DiagonalStrain
+    >>> p = random_packing(n_spheres=64, phi=0.3, seed=0)
+    >>> res = run(p, DiagonalStrain(rates=(0, 0, 0), duration=1e-7), sample_every=10)
+    >>> int(res.trace.sizes["step"]) > 1
+    True
     """
-    if not hasattr(protocol, "segments") or not hasattr(protocol, "to_dict"):
+    if not hasattr(protocol, "stages") or not hasattr(protocol, "to_dict"):
         raise TypeError(f"protocol must be a protocol object, got {type(protocol).__name__}")
     sample_every = check_integer("sample_every", sample_every, minimum=1)
     if max_steps is not None:
@@ -532,8 +557,8 @@ def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: in
     if checkpoint_every_s is not None:
         checkpoint_every_s = check_real("checkpoint_every_s", checkpoint_every_s, positive=True)
     sim = Simulation(packing, dt=dt, skin=skin, allow_unstable=allow_unstable)
-    segments = protocol.segments(sim.phi, sim.dt)
-    runner = _Runner(sim, protocol, {"sample_every": sample_every}, segments)
+    stages = protocol.stages(sim.phi, sim.dt)
+    runner = _Runner(sim, protocol, {"sample_every": sample_every}, stages)
     return runner.go(progress=progress, checkpoint=checkpoint,
                      checkpoint_every_s=checkpoint_every_s, max_steps=max_steps)
 
@@ -544,11 +569,24 @@ def resume(checkpoint, *, progress: bool = False, checkpoint_every_s: float | No
 
     The checkpoint is updated as the run goes on. A finished run returns its
     result at once.
+
+    Parameters
+    ----------
+    checkpoint : path
+        A checkpoint written by :func:`run` or :func:`resume` (``.npz``).
+    progress, checkpoint_every_s, max_steps
+        As for :func:`run`.
+
+    Returns
+    -------
+    RunResult
+        The whole run's trace (from its first sample), final packing, completeness.
     """
     with np.load(os.fspath(checkpoint), allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
         if meta.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint version {meta.get('version')} is not supported")
+            raise ValueError(f"checkpoint version must be {CHECKPOINT_VERSION}, got "
+                             f"{meta.get('version')!r} in {os.fspath(checkpoint)}")
         state = {k[6:]: z[k] for k in z.files if k.startswith("state_")}
         samples = {k[7:]: list(z[k]) for k in z.files if k.startswith("sample_")}
         radius = z["radius"]
@@ -558,14 +596,13 @@ def resume(checkpoint, *, progress: bool = False, checkpoint_every_s: float | No
     mat = Material(**meta["material"])
     packing = Packing(radii=radius, positions=state["pos"], velocities=state["vel"],
                       box=state["box"], material=mat, forces=state["force"],
-                      seed=meta["seed"])
+                      seed_entropy=meta["seed_entropy"])
     sim = Simulation(packing, dt=meta["dt"], skin=meta["skin"], allow_unstable=True)
     sim.set_state(state)
     sim.time0 = meta["time0"]
-    from .protocols import Segment
-    segments = [Segment(tuple(r), n, c, s) for r, n, c, s in meta["segments"]]
-    runner = _Runner(sim, protocol_from_dict(meta["protocol"]), meta["config"], segments,
-                     meta["seg_index"], meta["seg_done"], samples, box0)
+    stages = [Stage(tuple(r), n, c, k) for r, n, c, k in meta["stages"]]
+    runner = _Runner(sim, protocol_from_dict(meta["protocol"]), meta["config"], stages,
+                     meta["stage_index"], meta["stage_done"], samples, box0)
     return runner.go(progress=progress, checkpoint=checkpoint,
                      checkpoint_every_s=checkpoint_every_s, max_steps=max_steps)
 
@@ -578,11 +615,30 @@ def prepare(packing: Packing, *, phi: float, strain_rate: float | None = None,
     default volumetric strain rate is ``2e-5 / dt`` [1/s] (a strain of 2e-5
     per step); ``relax_steps`` steps at fixed box follow.
 
-    Example:
-        >>> from dem_link import random_packing
-        >>> p = prepare(random_packing(n=100, phi=0.3, seed=0), phi=0.5, relax_steps=10)
-        >>> round(p.phi, 3)
-        0.5
+    Parameters
+    ----------
+    packing : Packing
+        Initial state (not modified).
+    phi : float
+        Target volume fraction [1], 0 < phi <= 1.
+    strain_rate : float or None
+        Volumetric strain rate [1/s], default ``2e-5 / dt``.
+    relax_steps : int
+        Steps at fixed box after the compression [steps].
+    dt : float or None
+        Time step [s], default shortest contact time / 50.
+
+    Returns
+    -------
+    Packing
+        The state at ``phi`` after the relaxation.
+
+    Examples
+    --------
+    >>> from dem_link import random_packing
+    >>> p = prepare(random_packing(n_spheres=100, phi=0.3, seed=0), phi=0.5, relax_steps=10)
+    >>> round(p.phi, 3)
+    0.5
     """
     phi = check_real("phi", phi, positive=True, maximum=1.0)
     relax_steps = check_integer("relax_steps", relax_steps, minimum=0)

@@ -62,7 +62,7 @@ def main():
 
     import dem_link
 
-    packing = dem_link.random_packing(n=64, phi=0.45, seed=1)
+    packing = dem_link.random_packing(n_spheres=64, phi=0.45, seed=1)
     result = dem_link.run(packing, dem_link.CyclicCompression(phi_min=0.55, phi_max=0.68, cycles=1,
                                                               strain_rate=2e3), progress=False)
     show("dem cyclic compression", result.trace)

@@ -16,13 +16,13 @@ def dense():
     the many contacts opening and closing (the force has a kink at zero overlap)
     make the drift over 1e4 steps about 5e-6 to 1.5e-5 at the default step.
     """
-    p = prepare(random_packing(n=250, phi=0.3, seed=11), phi=0.70, relax_steps=0)
+    p = prepare(random_packing(n_spheres=250, phi=0.3, seed=11), phi=0.70, relax_steps=0)
     p = prepare(p.with_material(Material(gamma_b=20.0)), phi=0.70, relax_steps=40000)
     p = p.with_material(Material(gamma_n=0.0, gamma_b=0.0))
     sim = Simulation(p)
     e_el = sim.measure()["elastic_energy"]
     rng = np.random.default_rng(0)
-    v = rng.normal(size=(p.n, 3)) / np.sqrt(sim.mass)[:, None]
+    v = rng.normal(size=(p.n_spheres, 3)) / np.sqrt(sim.mass)[:, None]
     v -= (sim.mass[:, None] * v).sum(0) / sim.mass.sum()
     v *= np.sqrt(0.01 * e_el / (0.5 * np.sum(sim.mass[:, None] * v ** 2)))
     return p, v

@@ -22,7 +22,7 @@ def scale(f_ref, pos, vel, p):
     """Force scale: the largest sum of contact-force magnitudes on one particle."""
     i, j, l, nv, delta, f = dem_naive.contact_forces(
         pos, vel, p.radii, p.box, (0, 0, 0), p.material.k_n, p.material.gamma_n)
-    s = np.zeros(p.n)
+    s = np.zeros(p.n_spheres)
     np.add.at(s, i, np.abs(f))
     np.add.at(s, j, np.abs(f))
     return s.max()

@@ -15,7 +15,7 @@ from dem_link import cyclic_history, prepare, random_packing
 
 @pytest.fixture(scope="module")
 def histories():
-    p = prepare(random_packing(n=400, phi=0.3, seed=5), phi=0.60)
+    p = prepare(random_packing(n_spheres=400, phi=0.3, seed=5), phi=0.60)
     return cyclic_history(p, phi_min=0.60, phi_max=[0.68, 0.85], cycles=3,
                           strain_rate=1000.0, unload_strain_rate=250.0, sample_every=200)
 
@@ -62,7 +62,7 @@ def test_higher_amplitude_gives_higher_phi_j(histories):
 @pytest.fixture(scope="module")
 def sheared():
     from dem_link import CyclicCompression, jamming_points, run, shear_jamming_series
-    p = prepare(random_packing(n=400, phi=0.3, seed=5), phi=0.60)
+    p = prepare(random_packing(n_spheres=400, phi=0.3, seed=5), phi=0.60)
     res = run(p, CyclicCompression(phi_min=0.64, phi_max=0.85, cycles=2, strain_rate=1000.0,
                                    unload_strain_rate=250.0), sample_every=200)
     phi_j0 = float(jamming_points(res.trace)["phi_J"][-1])

@@ -18,12 +18,12 @@ from dem_link import (CyclicCompression, DeviatoricShear, DiagonalStrain, prepar
                       random_packing, resume, run)
 from dem_link.jamming import (fit_shear_law, fit_stretched_exponential, jamming_points,
                               shear_jamming_law, shear_jamming_strain)
-from dem_link.protocols import STAGE_LOAD, STAGE_UNLOAD
+from dem_link.protocols import STAGE_LOAD, STAGE_UNLOAD, protocol_from_dict
 
 
 @pytest.fixture(scope="module")
 def start():
-    return prepare(random_packing(n=120, phi=0.3, seed=4), phi=0.58, relax_steps=2000)
+    return prepare(random_packing(n_spheres=120, phi=0.3, seed=4), phi=0.58, relax_steps=2000)
 
 
 def fast_cycles(cycles=2):
@@ -39,8 +39,12 @@ def test_trace_contents_and_netcdf_roundtrip(start, tmp_path):
     for name in list(tr.data_vars) + list(tr.coords):
         assert "units" in tr[name].attrs and "long_name" in tr[name].attrs, name
     params = json.loads(tr.attrs["parameters"])
-    assert params["protocol"]["phi_max"] == 0.70 and params["n"] == 120
+    assert params["protocol"]["phi_max"] == 0.70 and params["n_spheres"] == 120
+    assert protocol_from_dict(params["protocol"]) == fast_cycles()
     assert tr.attrs["version"] == importlib.metadata.version("mesocompaction")
+    assert tr.attrs["software"] == "mesocompaction" and tr.attrs["function"] == "dem_link.run"
+    assert tr.attrs["seed_entropy"] == start.seed_entropy == "4"
+    assert tr.attrs["n_spheres"] == 120
     assert np.all(np.diff(tr["step"].values) > 0)
     assert tr["phi"].max() == pytest.approx(0.70, abs=1e-4)
     assert tr["phi"].values[-1] == pytest.approx(0.58, abs=1e-4)
@@ -92,8 +96,8 @@ def test_serial_advance_restores_thread_count(monkeypatch):
     threads = min(2, numba.config.NUMBA_NUM_THREADS)
     if threads < 2:
         pytest.skip("needs 2 numba threads to tell a restored count from a serial one")
-    sim = dem_link.Simulation(random_packing(n=64, phi=0.3, seed=0))
-    assert sim.n < dem_link.simulation.PARALLEL_MIN_N
+    sim = dem_link.Simulation(random_packing(n_spheres=64, phi=0.3, seed=0))
+    assert sim.n_spheres < dem_link.simulation.PARALLEL_MIN_N
     real = dem_link._kernels.run_steps
     seen = []
 
@@ -269,7 +273,7 @@ def test_shipped_reference():
     assert path.stat().st_size < 2e6
     ref = dem_link.load_reference()
     assert ref.sizes["cycle"] >= 10 and ref.sizes["phi_max"] >= 2
-    assert ref.attrs["n_particles"] >= 1000
+    assert ref.attrs["n_spheres"] >= 1000
     assert "scripts/make_dem_reference.py" in ref.attrs["script"]
     assert np.all(np.isfinite(ref["phi_J"]))
     assert np.all((ref["phi_J"] > 0.64) & (ref["phi_J"] < 0.68))
@@ -279,7 +283,7 @@ def test_shipped_reference():
 
 def test_cli_small_job(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=os.environ.get("NUMBA_CACHE_DIR", "/tmp/numba_dem"))
-    cmd = [sys.executable, "-m", "dem_link", "--n", "100", "--cycles", "1", "--phi-max", "0.68",
+    cmd = [sys.executable, "-m", "dem_link", "--n-spheres", "100", "--cycles", "1", "--phi-max", "0.68",
            "--strain-rate", "20000", "--out", str(tmp_path), "--quiet"]
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0, out.stderr

@@ -1,12 +1,14 @@
 """Bad input: clear errors naming the field, before any work; blow-up guard."""
 
+import json
 import math
 
 import numpy as np
 import pytest
 
 from dem_link import (BlowUpError, CyclicCompression, DeviatoricShear, DiagonalStrain,
-                      Material, Packing, Simulation, random_packing, run)
+                      Material, Packing, Simulation, random_packing, resume, run)
+from dem_link.simulation import CHECKPOINT_VERSION
 
 
 @pytest.mark.parametrize("field, value, exc", [
@@ -23,14 +25,14 @@ def test_material_errors_name_field(field, value, exc):
 @pytest.mark.parametrize("phi", [0.0, -0.1, 0.6, 0.9, math.nan])
 def test_bad_phi(phi):
     with pytest.raises(ValueError, match="phi"):
-        random_packing(n=50, phi=phi, seed=0)
+        random_packing(n_spheres=50, phi=phi, seed=0)
 
 
 def test_phi_too_high_for_placement_is_reported():
     # monodisperse random sequential addition saturates at phi = 0.384 (Widom/Feder):
     # 0.45 is allowed up front but cannot be reached
     with pytest.raises(ValueError, match="phi=0.45 is too high to place"):
-        random_packing(n=300, phi=0.45, material=Material(polydispersity=1.0), seed=0)
+        random_packing(n_spheres=300, phi=0.45, material=Material(polydispersity=1.0), seed=0)
 
 
 def test_packing_errors():
@@ -46,11 +48,11 @@ def test_packing_errors():
     with pytest.raises(ValueError, match="positions must have shape"):
         Packing(**{**ok, "positions": np.zeros((3, 3))})
     with pytest.raises(TypeError, match="seed"):
-        random_packing(n=10, phi=0.3, seed=1.5)
+        random_packing(n_spheres=10, phi=0.3, seed=1.5)
 
 
 def test_time_step_above_bound_refused():
-    p = random_packing(n=100, phi=0.3, seed=1)
+    p = random_packing(n_spheres=100, phi=0.3, seed=1)
     bound = p.material.stability_bound()
     assert p.material.default_time_step() < bound
     with pytest.raises(ValueError, match="dt=.*stability bound"):
@@ -75,17 +77,17 @@ def test_protocol_errors():
     with pytest.raises(ValueError, match="rates"):
         DiagonalStrain(rates=(0, 0), duration=1.0)
     with pytest.raises(ValueError, match="sample_every"):
-        run(random_packing(n=50, phi=0.3, seed=0),
+        run(random_packing(n_spheres=50, phi=0.3, seed=0),
             DiagonalStrain(rates=(0, 0, 0), duration=1e-7), sample_every=0)
 
 
 def test_small_box_refused():
     with pytest.raises(ValueError, match="box"):
-        Simulation(random_packing(n=8, phi=0.3, seed=0))
+        Simulation(random_packing(n_spheres=8, phi=0.3, seed=0))
 
 
 def test_blow_up_stops_and_keeps_last_good_state(tmp_path):
-    p = random_packing(n=200, phi=0.45, seed=3)
+    p = random_packing(n_spheres=200, phi=0.45, seed=3)
     rate = 2e-5 / p.material.default_time_step()
     # compress with a step 4x above the stability bound: velocity Verlet diverges
     dt = 4 * p.material.stability_bound()
@@ -100,3 +102,18 @@ def test_blow_up_stops_and_keeps_last_good_state(tmp_path):
     assert int(err.trace["step"][-1]) == good.step
     assert np.all(np.isfinite(err.trace["kinetic_energy"]))
     assert ck.exists()
+
+
+def test_checkpoint_of_another_version_refused(tmp_path):
+    ck = tmp_path / "ck.npz"
+    run(random_packing(n_spheres=50, phi=0.3, seed=0),
+        DiagonalStrain(rates=(0, 0, 0), duration=1e-7), checkpoint=ck, max_steps=5)
+    with np.load(ck) as z:
+        arrays = dict(z)
+    meta = json.loads(str(arrays["meta"]))
+    old = tmp_path / "old.npz"
+    np.savez(old, **{**arrays, "meta": np.array(json.dumps({**meta, "version": 1}))})
+    assert CHECKPOINT_VERSION == 2  # version 1 named stages "segments" and the seed "seed"
+    with pytest.raises(ValueError, match="checkpoint version must be 2, got 1"):
+        resume(old)
+    assert resume(ck).complete
