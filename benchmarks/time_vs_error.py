@@ -62,7 +62,7 @@ def mean_acceptance(scene, exact):
     trapezoid over the sampled taps."""
     ls = scene.landscape
     left, right = np.empty(ls.n_sites), np.empty(ls.n_sites)
-    montecarlo._kernels.move_probabilities(ls.energy, scene.protocol.temperature, ls.boundary == "periodic",
+    montecarlo._exact_kernels.move_probabilities(ls.energy, scene.protocol.temperature, ls.boundary == "periodic",
                                              left, right)
     per_sample = (exact.occupation.values / scene.walkers) @ (left + right)
     taps = exact.tap.values.astype(float)

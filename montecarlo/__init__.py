@@ -19,7 +19,8 @@ from . import datasets, fit, plotting
 from .engines import ENGINES, run
 from .protocols import PROTOCOLS, Annealing, Jump, Schedule, Stage, Tapping
 from .scans import SCAN_FIELDS, scan
-from .scene import DEFAULT_SAMPLES, OBSERVABLES, Scene, log_spaced_taps
+from .scene import OBSERVABLES, Scene
+from .schedules import DEFAULT_SAMPLES, log_spaced_taps
 
 __all__ = [
     "Scene", "Tapping", "Annealing", "Jump", "Schedule", "Stage", "run", "scan", "plotting", "fit", "datasets", "ENGINES", "SCAN_FIELDS", "OBSERVABLES", "PROTOCOLS",

@@ -63,11 +63,17 @@ with a cost that grows with the number of taps; runs that would exceed
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-from . import _kernels
+from _mesocompaction.progress import progress_bar
 
-__all__ = ["Propagator", "DIRECT_STEPS", "QUENCH_BUDGET", "METHOD", "cost", "propagation_cost", "memory_estimate"]
+from . import _exact_kernels as kernels
+from ._engine import Engine, energy_observables
+from .schedules import segments
+
+__all__ = ["Exact", "Propagator", "DIRECT_STEPS", "QUENCH_BUDGET", "METHOD", "cost", "propagation_cost",
+           "SITE_UPDATES_PER_SECOND", "QUENCHED_SITE_UPDATES_PER_SECOND"]
 
 #: Recorded in the result's attrs.
 METHOD = ("direct steps below 32 steps, else Talbot contour integral (24 nodes) of p Q^m, Q = P^2; "
@@ -78,6 +84,12 @@ DIRECT_STEPS = 32
 #: Largest tap-by-tap quench propagation (site-updates) the engine starts: about 8 min
 #: at the 2.1e8 site-updates/s measured on 1e4 sites.
 QUENCH_BUDGET = 10**11
+#: Measured on 2 threads of a 2-core machine: contour solves (2^20 sites,
+#: ``benchmarks/time_vs_error.py``) and quenched taps (1e4 sites).
+SITE_UPDATES_PER_SECOND = 4e7
+QUENCHED_SITE_UPDATES_PER_SECOND = 2.1e8
+#: Site-updates of a quenched tap per kernel call: about 0.1 s.
+_CHUNK_SITE_UPDATES = 2 * 10**7
 
 
 class Propagator:
@@ -87,7 +99,7 @@ class Propagator:
         n = landscape.n_sites
         self.periodic = landscape.boundary == "periodic"
         self.left, self.right = np.empty(n), np.empty(n)
-        _kernels.move_probabilities(landscape.energy, temperature, self.periodic, self.left, self.right)
+        kernels.move_probabilities(landscape.energy, temperature, self.periodic, self.left, self.right)
         self._energy = landscape.energy
         self._descent = None  # the quench's end sites, found on first use
 
@@ -97,12 +109,12 @@ class Propagator:
         if p.size == 1:  # one site: nothing ever moves
             out[:] = p
         elif steps < DIRECT_STEPS:
-            _kernels.step_distribution(p, self.left, self.right, self.periodic, steps, out)
+            kernels.step_distribution(p, self.left, self.right, self.periodic, steps, out)
         else:
             if steps % 2:
-                _kernels.step_distribution(p, self.left, self.right, self.periodic, 1, out)
+                kernels.step_distribution(p, self.left, self.right, self.periodic, 1, out)
                 p = out.copy()
-            _kernels.contour_distribution(p, self.left, self.right, self.periodic, steps // 2, out)
+            kernels.contour_distribution(p, self.left, self.right, self.periodic, steps // 2, out)
             np.maximum(out, 0.0, out=out)  # rounding-level negatives (see the module docs)
         return out
 
@@ -111,16 +123,16 @@ class Propagator:
         if self._descent is None:
             n = p.size
             self._descent = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-            _kernels.descent_targets(self._energy, self.periodic, *self._descent)
+            kernels.descent_targets(self._energy, self.periodic, *self._descent)
         out = np.empty_like(p)
-        _kernels.quenched_taps(p, self.left, self.right, self.periodic, steps_per_tap, *self._descent, taps, out)
+        kernels.quenched_taps(p, self.left, self.right, self.periodic, steps_per_tap, *self._descent, taps, out)
         return out
 
 
 def propagation_cost(landscape) -> int:  # a Landscape or a Recipe
     """Site-updates of one contour propagation: two solves per node (four on a ring)."""
     solves = 4 if landscape.boundary == "periodic" else 2
-    return (_kernels.TALBOT_NODES // 2) * solves * landscape.n_sites
+    return (kernels.TALBOT_NODES // 2) * solves * landscape.n_sites
 
 
 def cost(scene) -> int:
@@ -134,9 +146,83 @@ def cost(scene) -> int:
     return total
 
 
-def memory_estimate(scene, threads: int) -> int:
-    """Bytes the exact engine allocates: per-node sums, per-thread solves, samples."""
-    n = scene.n_sites
-    per_thread = 6 * 16 * n  # complex work vectors of one node (two more on a ring)
-    occupation = 8 * n * len(scene.sample_taps) if "occupation" in scene.observables else 0
-    return (_kernels.TALBOT_NODES // 2) * 8 * n + threads * per_thread + occupation + 8 * 8 * n
+def _start_distribution(scene, n: int) -> np.ndarray:
+    """The walkers' start as a distribution over sites (uniform, one site, or the
+    empirical distribution of the given start sites)."""
+    if isinstance(scene.start, str):
+        return np.full(n, 1.0 / n)
+    if isinstance(scene.start, int):
+        p = np.zeros(n)
+        p[scene.start] = 1.0
+        return p
+    return np.bincount(scene.start, minlength=n) / scene.walkers
+
+
+class Exact(Engine):
+    """The master equation: ensemble means with no sampling noise."""
+
+    name = "exact"
+    observables = ("energy", "density", "occupation")
+
+    def refusal(self, scene):
+        extra = [o for o in scene.observables if o not in self.observables]
+        if extra:
+            return (f"engine 'exact' returns ensemble means only ({', '.join(self.observables)}); "
+                    f"observables {extra} need a sampling engine ('metropolis' or 'rejection_free')")
+        work = cost(scene)
+        if any(stage.quench for stage in scene.protocol.stages()) and work > QUENCH_BUDGET:
+            return (f"engine 'exact' propagates a quenched protocol tap by tap: this scene needs {work:.2g} "
+                    f"site-updates, beyond {QUENCH_BUDGET:.0e}; use 'rejection_free' or fewer taps")
+        return None
+
+    def seconds(self, scene, ls):
+        total = 0.0
+        for stage in scene.protocol.stages():
+            if stage.quench:
+                total += stage.taps * (stage.steps_per_tap + 1) * ls.n_sites / QUENCHED_SITE_UPDATES_PER_SECOND
+            else:
+                total += (len(scene.sample_taps) + 1) * propagation_cost(ls) / SITE_UPDATES_PER_SECOND
+        return total
+
+    def memory(self, scene) -> int:
+        """Per-node sums and per-thread complex solves of the contour, the distributions
+        and move probabilities, and the recorded occupation."""
+        n = scene.n_sites
+        threads = numba.get_num_threads()
+        per_thread = 6 * 16 * n  # complex work vectors of one node (two more on a ring)
+        occupation = 2 * 8 * n * len(scene.sample_taps) if "occupation" in scene.observables else 0
+        return (kernels.TALBOT_NODES // 2) * 8 * n + threads * per_thread + occupation + 8 * 8 * n
+
+    def run(self, scene, ls, key, progress: bool):
+        n = ls.n_sites
+        scaled = ls.energy / ls.energy_scale
+        plan, sample_steps = segments(scene)
+        n_samples = len(scene.sample_taps)
+        mean, var = np.empty(n_samples), np.empty(n_samples)
+        occupation = np.empty((n_samples, n)) if "occupation" in scene.observables else None
+        p = _start_distribution(scene, n)
+        with progress_bar(cost(scene), "exact", progress, unit="site-update") as bar:
+            for stage, taps, record in plan:
+                chain = Propagator(ls, stage.temperature)
+                stage_start, done = p, 0
+                for n_taps, r in zip(taps, record):
+                    done += n_taps
+                    if stage.quench:  # tap by tap, from the previous segment, in ~0.1 s pieces
+                        per_tap = (stage.steps_per_tap + 1) * n
+                        piece = max(1, _CHUNK_SITE_UPDATES // per_tap)
+                        for first in range(0, n_taps, piece):
+                            p = chain.quenched_taps(p, min(piece, n_taps - first), stage.steps_per_tap)
+                            bar.update(min(piece, n_taps - first) * per_tap)
+                    else:  # from the stage's start: errors do not pile up over samples
+                        p = chain.steps(stage_start, done * stage.steps_per_tap)
+                        bar.update(propagation_cost(ls))
+                    if r >= 0:
+                        total = p.sum()
+                        mean[r] = p @ scaled / total
+                        var[r] = p @ (scaled - mean[r]) ** 2 / total
+                        if occupation is not None:
+                            occupation[r] = scene.walkers * p / total
+        data = energy_observables(scene, ls, mean, var)
+        if occupation is not None:
+            data["occupation"] = (("tap", "site"), occupation)
+        return data, sample_steps, {"exact_method": METHOD}

@@ -28,6 +28,8 @@ from dataclasses import asdict, dataclass
 
 from _mesocompaction.checks import check_integer, check_real
 
+from .schedules import log_spaced_taps, stage_ends
+
 __all__ = ["Stage", "Tapping", "Annealing", "Jump", "Schedule", "PROTOCOLS"]
 
 
@@ -157,7 +159,7 @@ class Schedule(_Protocol):
                      for i, (t, n) in enumerate(self.stages_))
 
     def default_samples(self):
-        return _stage_ends(self.stages())
+        return stage_ends(self.stages())
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "stages": [list(s) for s in self.stages_],
@@ -207,7 +209,7 @@ class Annealing(_Protocol):
         return tuple(out)
 
     def default_samples(self):
-        return _stage_ends(self.stages())
+        return stage_ends(self.stages())
 
     def to_dict(self) -> dict:
         d = super().to_dict()
@@ -246,19 +248,9 @@ class Jump(_Protocol):
                 Stage(self.temperature_after, self.taps_after, self.steps_per_tap, self.quench, (("stage", 1),)))
 
     def default_samples(self):
-        from .scene import log_spaced_taps
-
         before = log_spaced_taps(min(30, self.taps_before + 1), self.taps_before)
         after = log_spaced_taps(min(30, self.taps_after + 1), self.taps_after)
         return tuple(sorted(set(before) | {self.taps_before + t for t in after}))
-
-
-def _stage_ends(stages) -> tuple[int, ...]:
-    ends, tap = [0], 0
-    for s in stages:
-        tap += s.taps
-        ends.append(tap)
-    return tuple(ends)
 
 
 #: Protocol kinds by the name used in scene files.

@@ -25,12 +25,20 @@ import numpy as np
 from landscape import Landscape
 from _mesocompaction.seeding import as_seed_sequence, child_key
 
-from . import _kernels
+from . import _rg_kernels as kernels
+from ._engine import (POSITION_OBSERVABLES, Engine, energy_observables, initial_state, keeps_positions,
+                      position_observables, sites_of)
+from ._random import seed_walkers
+from ._sampling_kernels import descend_walkers
 
-__all__ = ["Decimation", "decimate", "descend_sites", "valley_bottoms", "extrema_at", "DEFAULT_LOG_T0", "scale"]
+__all__ = ["RG", "Decimation", "decimate", "descend_sites", "valley_bottoms", "extrema_at", "DEFAULT_LOG_T0",
+           "scale", "SITES_PER_SECOND"]
 
 #: ln t0 of Gamma = T ln(t / t0): Metropolis at T = step = 1 matches the RG with Gamma = T ln t - 4.0.
 DEFAULT_LOG_T0 = 4.0
+#: Measured on a 2-core machine (``benchmarks/time_vs_error.py``: 1e7 sites and 1e4
+#: walkers at 50 samples in 1.2 s): sites decimated, or walker-samples looked up, per second.
+SITES_PER_SECOND = 1e7
 
 
 @dataclass(frozen=True)
@@ -69,13 +77,13 @@ def decimate(landscape: Landscape) -> Decimation:
     """
     _check(landscape)
     periodic = landscape.boundary == "periodic"
-    ext = _kernels.rg_extrema(landscape.energy, periodic)
+    ext = kernels.extrema(landscape.energy, periodic)
     if periodic:  # a ring has no wall to start a pass from: the min-heap in global order
-        gamma, rmin, rmax, into, shift = _kernels.rg_decimate(landscape.energy, ext, periodic)
+        gamma, rmin, rmax, into, shift = kernels.decimate_ring(landscape.energy, ext, periodic)
     else:  # one pass, then the global order (a sort) and the joins (~5x faster)
-        gamma, key, imin, imax = _kernels.rg_decimate_line(landscape.energy, ext)
+        gamma, key, imin, imax = kernels.decimate_line(landscape.energy, ext)
         order = np.lexsort((key, gamma))
-        rmin, rmax, into = _kernels.rg_join_line(ext, order, imin, imax)
+        rmin, rmax, into = kernels.join_line(ext, order, imin, imax)
         gamma, shift = gamma[order], into - rmin
     return Decimation(landscape.n_sites, ext, gamma, rmin, rmax, into, shift)
 
@@ -94,7 +102,7 @@ def valley_bottoms(decimation: Decimation, basins, gammas) -> np.ndarray:
     basins = np.asarray(basins, dtype=np.int64)
     gammas = np.asarray(gammas, dtype=np.float64)
     out = np.empty((gammas.size, basins.size), dtype=np.int64)
-    _kernels.rg_bottoms(decimation.n_sites, decimation.gamma, decimation.removed_min, decimation.into,
+    kernels.bottoms(decimation.n_sites, decimation.gamma, decimation.removed_min, decimation.into,
                         decimation.shift, basins, gammas, out)
     return out
 
@@ -112,7 +120,63 @@ def descend_sites(landscape: Landscape, sites, seed=0) -> np.ndarray:
     a site on a local maximum goes left or right by a draw from ``seed``."""
     positions = np.array(sites, dtype=np.int64)
     state = np.empty((positions.size, 4), dtype=np.uint64)
-    _kernels.seed_walkers(child_key(as_seed_sequence(seed)), 0, state)
+    seed_walkers(child_key(as_seed_sequence(seed)), 0, state)
     winding = np.zeros(positions.size, dtype=np.int64)
-    _kernels.descend_walkers(positions, winding, state, landscape.energy, landscape.boundary == "periodic")
+    descend_walkers(positions, winding, state, landscape.energy, landscape.boundary == "periodic")
     return positions + winding * landscape.n_sites
+
+
+class RG(Engine):
+    """Each walker at the bottom of its Gamma-valley, Gamma = T ln(t / t0): asymptotic,
+    never chosen by "auto"."""
+
+    name = "rg"
+    observables = ("energy", "density") + POSITION_OBSERVABLES
+    exact = False
+
+    def refusal(self, scene):
+        stages = scene.protocol.stages()
+        if len(stages) != 1:
+            return f"engine 'rg' needs one temperature (a Tapping protocol), got {len(stages)} stages"
+        if stages[0].quench:
+            return ("engine 'rg' cannot quench: its valleys are those of continuous exploration at one "
+                    "temperature, and a zero-temperature relaxation after every tap changes the dynamics "
+                    "(it stalls compaction); use 'exact' (means) or 'rejection_free' / 'metropolis'")
+        return super().refusal(scene)
+
+    def seconds(self, scene, ls):
+        return (ls.n_sites + scene.walkers * len(scene.sample_taps)) / SITES_PER_SECOND
+
+    def memory(self, scene) -> int:
+        """The decimation (about 22 words per extremum, at most one per two sites on a
+        random landscape, plus the sweep's buffers of a word per site), the union-find
+        of the valley bottoms (two words per site), the walkers and their bottoms."""
+        n, w, s = scene.n_sites, scene.walkers, len(scene.sample_taps)
+        total = 8 * (11 * n + 3 * n) + 8 * 2 * n + w * (8 + 8 + 8 + 32) + 2 * 8 * w * s
+        if keeps_positions(scene):
+            total += 2 * 8 * w * s
+        if "two_time" in scene.observables:
+            total += 2 * 8 * s * s + 2 * 8 * w * s
+        if "occupation" in scene.observables:
+            total += 2 * 8 * s * n
+        return total
+
+    def run(self, scene, ls, key, progress: bool, log_t0: float = DEFAULT_LOG_T0):
+        stage = scene.protocol.stages()[0]
+        decimation = decimate(ls)
+        positions, state = initial_state(scene, key)
+        start = positions.copy()
+        winding = np.zeros(scene.walkers, dtype=np.int64)
+        descend_walkers(positions, winding, state, ls.energy, ls.boundary == "periodic")
+        basins = positions + winding * ls.n_sites
+        sample_steps = [t * stage.steps_per_tap for t in scene.sample_taps]
+        unwrapped = valley_bottoms(decimation, basins, scale(stage.temperature, sample_steps, log_t0))
+        if scene.sample_taps[0] == 0:
+            unwrapped[0] = start  # tap 0 is the initial state itself
+        periodic = ls.boundary == "periodic"
+        sites = sites_of(unwrapped, ls.n_sites, periodic)
+        scaled = ls.energy[sites] / ls.energy_scale
+        data = energy_observables(scene, ls, scaled.mean(axis=1), scaled.var(axis=1))
+        if keeps_positions(scene):
+            data.update(position_observables(scene, start, unwrapped, periodic))
+        return data, sample_steps, {"rg_log_t0": log_t0}

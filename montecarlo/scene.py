@@ -9,13 +9,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from landscape import Landscape, Recipe
-from _mesocompaction.checks import check_integer, check_memory
+from _mesocompaction.checks import check_integer
 from _mesocompaction.seeding import as_seed_sequence, seed_entropy
 
-from ._kernels import BLOCK
 from .protocols import Tapping
+from .schedules import sample_taps
 
-__all__ = ["Scene", "OBSERVABLES", "DEFAULT_SAMPLES", "log_spaced_taps"]
+__all__ = ["Scene", "OBSERVABLES"]
 
 #: Observables a scene can ask for, and the variables each one adds to the result.
 OBSERVABLES = {
@@ -27,53 +27,6 @@ OBSERVABLES = {
     "two_time": ("two_time_msd", "two_time_overlap"),
     "occupation": ("occupation",),
 }
-#: Number of log-spaced sample taps when ``samples`` is not given.
-DEFAULT_SAMPLES = 50
-
-
-def log_spaced_taps(n: int, last: int) -> tuple[int, ...]:
-    """``n`` distinct taps from 0 to ``last`` (both included), log-spaced in between.
-
-    Each next tap is the nearest integer to the geometric progression that
-    still reaches ``last`` with the taps left, and at least one more than the
-    previous, so early taps are consecutive where the log grid is finer than 1.
-
-    >>> log_spaced_taps(6, 1000)
-    (0, 1, 6, 33, 182, 1000)
-    """
-    n = check_integer("samples", n, minimum=2, maximum=last + 1)
-    taps = [0, 1]
-    while len(taps) < n:
-        left = n - len(taps)
-        prev = taps[-1]
-        ratio = (last / prev) ** (1.0 / left)
-        taps.append(min(last - left + 1, max(prev + 1, round(prev * ratio))))
-    return tuple(taps)
-
-
-def _sample_taps(samples, last: int, protocol_default=None) -> tuple[int, ...]:
-    if samples is None:
-        if protocol_default is not None:
-            return tuple(protocol_default)
-        return log_spaced_taps(min(DEFAULT_SAMPLES, last + 1), last)
-    if isinstance(samples, (int, np.integer)) and not isinstance(samples, bool):
-        if not 2 <= samples <= last + 1:
-            raise ValueError(f"samples must be between 2 and taps + 1 = {last + 1} when an int, got {samples}")
-        return log_spaced_taps(int(samples), last)
-    try:
-        taps = [check_integer("samples[]", t) for t in samples]
-    except TypeError as exc:
-        raise TypeError(f"samples must be an int or a sequence of integer taps: {exc}") from None
-    if not taps:
-        raise ValueError("samples must not be empty")
-    bad = [t for t in taps if not 0 <= t <= last]
-    if bad:
-        raise ValueError(f"samples must lie in 0..taps = 0..{last}, got {bad[:5]}")
-    if len(set(taps)) != len(taps):
-        raise ValueError(f"samples must be distinct taps, got duplicates in {taps[:10]}")
-    return tuple(sorted(taps))
-
-
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Scene:
     """A Monte Carlo scene: landscape, walkers, protocol, observables, samples, seed.
@@ -148,10 +101,9 @@ class Scene:
         object.__setattr__(self, "observables", self._check_observables(self.observables))
         if isinstance(self.landscape, Landscape) and self.landscape.is_flat and "density" in self.observables:
             raise ValueError("observables: 'density' is undefined on a flat landscape (v_mean == v_min)")
-        object.__setattr__(self, "_sample_taps", _sample_taps(self.samples, self.protocol.total_taps,
+        object.__setattr__(self, "_sample_taps", sample_taps(self.samples, self.protocol.total_taps,
                                                                self.protocol.default_samples()))
         object.__setattr__(self, "seed", as_seed_sequence(self.seed))
-        check_memory("this scene", self.memory_estimate())
 
     def _check_start(self, start, walkers):
         n = self.n_sites
@@ -192,21 +144,6 @@ class Scene:
     def sample_taps(self) -> tuple[int, ...]:
         """The sampled taps, sorted (0 = the initial state)."""
         return self._sample_taps
-
-    def memory_estimate(self) -> int:
-        """Bytes the run allocates: walker state, acceptance table, recorded samples."""
-        w, s, n = self.walkers, len(self._sample_taps), self.n_sites
-        blocks = -(-w // BLOCK)
-        total = w * (8 + 8 + 8 + 32) + 16 * n + 2 * 8 * blocks * s
-        if any(o in self.observables for o in ("positions", "msd", "mad", "two_time", "occupation")):
-            total += 3 * 8 * w * s  # recorded positions and their wrapped/displacement copies
-        if "two_time" in self.observables:
-            total += 2 * 8 * s * s + 8 * w * s
-        if "occupation" in self.observables:
-            total += 8 * s * n
-        if isinstance(self.landscape, Recipe):
-            total += 3 * 8 * n  # one realization's landscape at a time
-        return total
 
     @property
     def n_sites(self) -> int:

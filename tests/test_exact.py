@@ -228,7 +228,7 @@ def test_huge_energies_stay_finite():
     ls = landscape.Landscape(energy=energy)
     for temperature in (1e-8, 1.0, 1e300):
         left, right = np.empty(50), np.empty(50)
-        montecarlo._kernels.move_probabilities(energy, temperature, False, left, right)
+        montecarlo._exact_kernels.move_probabilities(energy, temperature, False, left, right)
         assert np.all((left >= 0) & (left <= 0.5) & (right >= 0) & (right <= 0.5))  # acceptance in [0, 1]
         scene = _scene(ls, taps=10**9, temperature=temperature, samples=[0, 5, 100, 10**9],
                        observables=["energy", "density", "occupation"], walkers=1)

@@ -138,7 +138,7 @@ def test_same_result_with_one_and_two_threads(engine):
 @pytest.mark.parametrize("engine", ENGINES)
 def test_same_result_however_chunked(monkeypatch, engine):
     whole = _small_run(engine=engine)
-    monkeypatch.setattr(engines, "_CHUNK_WALKER_STEPS", 1)  # one step per kernel call
+    monkeypatch.setattr(montecarlo._sampling, "CHUNK_WALKER_STEPS", 1)  # one step per kernel call
     xr.testing.assert_identical(whole, _small_run(engine=engine))
 
 
@@ -156,12 +156,17 @@ def test_adding_walkers_leaves_the_others_unchanged():
     np.testing.assert_array_equal(few.positions.values, many.positions.values[:, :100])
 
 
-def test_reflecting_walls_are_never_crossed():
-    # Downhill towards both walls: every proposal past an end must be rejected.
-    ls = Landscape(energy=[0.0, 5.0, 10.0, 5.0, 0.0], boundary="reflecting")
+@pytest.mark.parametrize("engine", ENGINES + ["rg"])
+def test_reflecting_walls_are_never_crossed(engine):
+    # Downhill towards both walls: every proposal past an end must be rejected. Positions
+    # between walls are never wrapped, so a walker that leaked past a wall would show as
+    # a position outside 0..4 (run refuses those) or a displacement beyond the 4 sites.
+    # (Checked: letting the neighbour rule wrap at walls makes this test fail.)
+    ls = Landscape(energy=[0.0, 5.0, 10.0, 5.0, 0.5], boundary="reflecting")
     ds = montecarlo.run(_scene(ls, walkers=500, taps=200, temperature=3.0, samples=range(201),
-                               observables=("positions",)))
+                               observables=("positions", "mad")), engine=engine)
     assert ds.positions.min() >= 0 and ds.positions.max() <= 4
+    assert float(ds.mad.max()) <= 4.0
 
 
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])

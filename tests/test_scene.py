@@ -69,12 +69,14 @@ def test_bad_scene(kwargs, error, words):
         scene(**kwargs)
 
 
-def test_scene_too_big_for_memory_says_how_much():
-    with pytest.raises(ValueError, match=r"this scene needs about [\d.]+ TiB"):
-        scene(walkers=10**12)
+@pytest.mark.parametrize("engine", ["metropolis", "rejection_free", "rg"])
+def test_run_too_big_for_memory_says_how_much(engine):
+    # each engine owns its estimate; the run is refused before anything is allocated
+    with pytest.raises(ValueError, match=rf"engine '{engine}' on this scene needs about [\d.]+ TiB"):
+        montecarlo.run(scene(walkers=10**12), engine=engine)
     with pytest.raises(ValueError, match="needs about"):
-        scene(walkers=10**8, observables=("positions",), protocol=Tapping(temperature=1.0, taps=10**6),
-              samples=10**5)
+        montecarlo.run(scene(walkers=10**8, observables=("positions",), protocol=Tapping(temperature=1.0, taps=10**6),
+                             samples=10**5), engine=engine)
 
 
 def test_total_steps_must_fit_in_64_bits():

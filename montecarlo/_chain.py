@@ -1,0 +1,86 @@
+"""The chain law, written once (numba, private): every kernel of every engine inlines it.
+
+- Neighbour rule: a move from site x goes to x - 1 (d = 0) or x + 1 (d = 1); on a ring
+  the site wraps, past a reflecting wall there is no site (-1) and the move is refused.
+- Acceptance: min(1, exp(-(V(y) - V(x)) / T)); each direction is proposed with
+  probability 1/2.
+- Zero-temperature descent (the quench): step to a strictly lower neighbour until none
+  is lower; at a local maximum (both lower) the direction is one draw's bit 0
+  (1 = right), as the first proposal of the T = 0 chain would choose.
+"""
+
+import numpy as np
+from numba import njit
+
+from ._random import ONE, next_draw
+
+
+@njit(cache=True, inline="always")
+def neighbour(x, d, n, periodic):
+    """The site a move from ``x`` in direction ``d`` (0 left, 1 right) reaches; -1 past a
+    reflecting wall."""
+    y = x + 2 * d - 1
+    if 0 <= y < n:
+        return y
+    if periodic:
+        return y % n
+    return -1
+
+
+@njit(cache=True, inline="always")
+def acceptance(energy, x, y, temperature):
+    """The Metropolis acceptance of the move x -> y, 0 when y is past a wall (-1)."""
+    if y < 0:
+        return 0.0
+    dv = energy[y] - energy[x]
+    if dv <= 0.0:
+        return 1.0
+    # dv / T may overflow to inf: exp(-inf) = 0, never NaN (dv > 0, T > 0).
+    return np.exp(-dv / temperature)
+
+
+@njit(cache=True, inline="always")
+def downhill(energy, x, n, periodic):
+    """The neighbours of ``x`` and whether each is strictly lower:
+    (left, right, left is lower, right is lower)."""
+    v = energy[x]
+    left, right = neighbour(x, 0, n, periodic), neighbour(x, 1, n, periodic)
+    return left, right, left >= 0 and energy[left] < v, right >= 0 and energy[right] < v
+
+
+@njit(cache=True, inline="always")
+def descend(x, wind, s0, s1, s2, s3, energy, periodic):
+    """A walker at site ``x`` (int64) relaxed to rest; ``wind`` counts its turns around a
+    ring. Returns (x, wind, new stream state)."""
+    n = energy.size
+    while True:
+        left, right, down_left, down_right = downhill(energy, x, n, periodic)
+        if not (down_left or down_right):
+            return x, wind, s0, s1, s2, s3
+        go_right = down_right
+        if down_left and down_right:
+            r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
+            go_right = (r & ONE) == ONE
+        if go_right:
+            if right < x:  # wrapped from n - 1 to 0
+                wind += 1
+            x = right
+        else:
+            if left > x:  # wrapped from 0 to n - 1
+                wind -= 1
+            x = left
+
+
+@njit(cache=True, inline="always")
+def rest_site(x, energy, periodic):
+    """Where the descent from ``x`` stops, for a site that is not a local maximum (the
+    descent then never meets one: it only goes on downhill, one way)."""
+    n = energy.size
+    while True:
+        left, right, down_left, down_right = downhill(energy, x, n, periodic)
+        if down_left:
+            x = left
+        elif down_right:
+            x = right
+        else:
+            return x

@@ -1,0 +1,124 @@
+"""The interface every engine implements, and what engines share: the walkers' start,
+and the observables built from energies and positions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._random import draw_uniform_sites, seed_walkers
+
+#: Observables computed from the walkers' recorded (unwrapped) positions.
+POSITION_OBSERVABLES = ("positions", "msd", "mad", "two_time", "occupation")
+
+
+class Engine:
+    """One way of solving the chain of a scene. ``montecarlo.run`` knows engines only
+    through this interface.
+
+    Attributes
+    ----------
+    name : str
+        What ``run(engine=...)`` calls it.
+    observables : tuple of str
+        The observables it can give.
+    exact : bool
+        Whether it obeys the chain exactly (sampling or propagation); "auto" only
+        picks exact engines.
+    """
+
+    name = ""
+    observables: tuple[str, ...] = ()
+    exact = True
+
+    def refusal(self, scene) -> str | None:
+        """Why this engine cannot run ``scene`` (and which engine can), or None."""
+        extra = [o for o in scene.observables if o not in self.observables]
+        if extra:
+            return f"engine {self.name!r} does not give the observables {extra}"
+        return None
+
+    def seconds(self, scene, landscape) -> float:
+        """Estimated wall time [s] on 2 threads, from rates measured on a 2-core machine."""
+        raise NotImplementedError
+
+    def memory(self, scene) -> int:
+        """Bytes the run allocates beyond the landscape: its peak, per landscape."""
+        raise NotImplementedError
+
+    def run(self, scene, landscape, key, progress: bool, **options):
+        """Solve ``scene`` on ``landscape`` with the walkers' stream ``key``; returns
+        (data, sample_steps, attrs) for ``results.build_dataset``."""
+        raise NotImplementedError
+
+
+def initial_state(scene, key):
+    """The walkers' start sites and stream states (a uniform start uses each walker's
+    first draw)."""
+    state = np.empty((scene.walkers, 4), dtype=np.uint64)
+    seed_walkers(key, 0, state)
+    positions = np.empty(scene.walkers, dtype=np.int64)
+    if isinstance(scene.start, str):  # "uniform"
+        draw_uniform_sites(state, scene.n_sites, positions)
+    else:
+        positions[:] = scene.start
+    return positions, state
+
+
+def keeps_positions(scene) -> bool:
+    return any(o in scene.observables for o in POSITION_OBSERVABLES)
+
+
+def sites_of(unwrapped, n: int, periodic: bool):
+    """The sites of unwrapped positions. Only a ring wraps; between reflecting walls a
+    position must already be a site, and one outside is an error, never hidden by
+    wrapping it back."""
+    if periodic:
+        return unwrapped % n
+    outside = (unwrapped < 0) | (unwrapped >= n)
+    if outside.any():
+        raise RuntimeError(f"a walker crossed a reflecting wall: position {unwrapped[outside][0]} is outside "
+                           f"0..{n - 1} (a bug: please report it)")
+    return unwrapped
+
+
+def position_observables(scene, start, unwrapped, periodic: bool) -> dict:
+    """Observables built from the unwrapped positions at the samples (rows)."""
+    n = scene.n_sites
+    sites = sites_of(unwrapped, n, periodic)
+    data = {}
+    if "positions" in scene.observables:
+        data["positions"] = (("tap", "walker"), sites)
+    displacement = (unwrapped - start).astype(np.float64)
+    if "msd" in scene.observables:
+        data["msd"] = (("tap",), np.mean(displacement**2, axis=1))
+    if "mad" in scene.observables:
+        data["mad"] = (("tap",), np.mean(np.abs(displacement), axis=1))
+    del displacement
+    if "two_time" in scene.observables:
+        s = unwrapped.shape[0]
+        msd2, overlap = np.empty((s, s)), np.empty((s, s))
+        for j in range(s):
+            d = (unwrapped - unwrapped[j]).astype(np.float64)
+            msd2[j] = np.mean(d**2, axis=1)
+            overlap[j] = np.mean(sites == sites[j], axis=1)
+        data["two_time_msd"] = (("tap_w", "tap"), msd2)
+        data["two_time_overlap"] = (("tap_w", "tap"), overlap)
+    if "occupation" in scene.observables:
+        data["occupation"] = (("tap", "site"), np.stack([np.bincount(row, minlength=n) for row in sites]))
+    return data
+
+
+def energy_observables(scene, ls, mean, var) -> dict:
+    """Energy and density statistics from the walkers' mean and variance of energy in
+    units of ``ls.energy_scale`` (so nothing overflows on the way; an energy variance
+    beyond the float range is reported as inf, the density's stays finite)."""
+    s = ls.energy_scale
+    data = {}
+    if "energy" in scene.observables:
+        with np.errstate(over="ignore"):
+            data["energy"] = (("tap",), mean * s)
+            data["energy_var"] = (("tap",), var * s * s)
+    if "density" in scene.observables:
+        data["density"] = (("tap",), ls.density(mean * s))
+        data["density_var"] = (("tap",), var / ((ls.v_mean - ls.v_min) / s) ** 2)
+    return data

@@ -1,0 +1,195 @@
+r"""Kernels of engine "exact" (numba, private): the site distribution, propagated.
+
+Notation: left[x], right[x] = probability that one step moves a walker at x to x - 1,
+x + 1 (half the Metropolis acceptance; 0 past a reflecting wall); G = I - P, the chain's
+generator. p P^s for s >= 32 comes from the contour integral (see ``montecarlo.exact``)
+p Q^m = (1/2 pi i) \int e^{(m+1) w} p (e^w I - Q)^{-1} dw, Q = P^2, on Weideman's
+optimised Talbot contour; e^w I - Q factors as (z I - P)(z I + P) with z = e^{w/2}, and
+z I - P = (z - 1) I + G keeps the small rates that decide the slow modes.
+"""
+
+import numpy as np
+from numba import njit, prange
+
+from ._chain import acceptance, downhill, neighbour, rest_site
+
+
+#: Talbot contour w(theta) = (N / m) (SIGMA + MU theta cot(ALPHA theta) + i NU theta), midpoint
+#: rule with N nodes on (-pi, pi) (Weideman 2006, Math. Comp. 75, 1341); the nodes come in
+#: conjugate pairs, so N / 2 resolvents are computed.
+TALBOT_NODES = 24
+_SIGMA, _MU, _ALPHA, _NU = -0.6122, 0.5017, 0.6407, 0.2645
+
+
+@njit(cache=True)
+def move_probabilities(energy, temperature, periodic, left, right):
+    """``left[x]``, ``right[x]``: one step's probability of moving from x to x - 1, x + 1
+    (half the acceptance: each direction is proposed with probability 1/2)."""
+    n = energy.size
+    for x in range(n):
+        left[x] = 0.5 * acceptance(energy, x, neighbour(x, 0, n, periodic), temperature)
+        right[x] = 0.5 * acceptance(energy, x, neighbour(x, 1, n, periodic), temperature)
+
+
+@njit(cache=True, inline="always")
+def _step_once(src, dst, left, right, periodic):
+    """``dst = src P``: sums of non-negative terms, so no cancellation."""
+    n = src.size
+    for y in range(n):
+        s = src[y] * ((0.5 - left[y]) + (0.5 - right[y]))
+        y_left, y_right = neighbour(y, 0, n, periodic), neighbour(y, 1, n, periodic)
+        if y_left >= 0:
+            s += src[y_left] * right[y_left]
+        if y_right >= 0:
+            s += src[y_right] * left[y_right]
+        dst[y] = s
+
+
+@njit(cache=True)
+def step_distribution(p, left, right, periodic, steps, out):
+    """``out = p P^steps`` by plain steps."""
+    src, dst = p.copy(), np.empty(p.size)
+    for _ in range(steps):
+        _step_once(src, dst, left, right, periodic)
+        src, dst = dst, src
+    out[:] = src
+
+
+@njit(cache=True)
+def descent_targets(energy, periodic, via_left, via_right):
+    """The quench's end sites: a walker at x ends at ``via_left[x]`` or ``via_right[x]``
+    with probability 1/2 each (they differ only at a local maximum)."""
+    n = energy.size
+    for x in range(n):
+        left, right, down_left, down_right = downhill(energy, x, n, periodic)
+        if down_left and down_right:
+            via_left[x] = rest_site(left, energy, periodic)
+            via_right[x] = rest_site(right, energy, periodic)
+        else:
+            via_left[x] = via_right[x] = rest_site(x, energy, periodic)
+
+
+@njit(cache=True)
+def quenched_taps(p, left, right, periodic, steps_per_tap, via_left, via_right, taps, out):
+    """``out = p (P^steps_per_tap R)^taps``, R the quench, tap by tap."""
+    src, dst = p.copy(), np.empty(p.size)
+    for _ in range(taps):
+        for _ in range(steps_per_tap):
+            _step_once(src, dst, left, right, periodic)
+            src, dst = dst, src
+        dst[:] = 0.0
+        # a basin is a run of sites with one end site: sum the run, then add it once
+        end, run = -1, 0.0
+        for x in range(p.size):
+            if via_left[x] == via_right[x]:  # all but the local maxima
+                if via_left[x] != end:
+                    if end >= 0:
+                        dst[end] += run
+                    end, run = via_left[x], 0.0
+                run += src[x]
+            else:
+                dst[via_left[x]] += 0.5 * src[x]
+                dst[via_right[x]] += 0.5 * src[x]
+        if end >= 0:
+            dst[end] += run
+        src, dst = dst, src
+    out[:] = src
+
+
+@njit(cache=True)
+def _solve_generator(dz, left, right, rhs, x, u, r):
+    """Solve ``x (dz I + G) = rhs`` for the chain without the bond (n-1, 0) (Thomas).
+
+    The pivots u[y] are kept as ``g + right[y]`` with ``g = dz + left[y] g' / u[y-1]``:
+    sums of terms of one sign for real dz > 0, so the small rates that set the slow
+    modes are never lost by subtracting nearly equal numbers.
+    """
+    n = rhs.size
+    g = dz
+    u[0] = g + (right[0] if n > 1 else 0.0)
+    r[0] = rhs[0]
+    for y in range(1, n):
+        g = dz + left[y] * g / u[y - 1]
+        u[y] = g + (right[y] if y < n - 1 else 0.0)
+        r[y] = rhs[y] + right[y - 1] * r[y - 1] / u[y - 1]
+    x[n - 1] = r[n - 1] / u[n - 1]
+    for y in range(n - 1, 0, -1):
+        x[y - 1] = (r[y - 1] + left[y] * x[y]) / u[y - 1]
+
+
+@njit(cache=True)
+def _solve_shifted(c, left, right, rhs, x, u, r):
+    """Solve ``x (c I - G) = rhs`` for the chain without the bond (n-1, 0) (Thomas;
+    c = 2 + dz, the factor z I + P, whose pivots stay near 1 or more)."""
+    n = rhs.size
+    for y in range(n):
+        d = c - (left[y] if y > 0 else 0.0) - (right[y] if y < n - 1 else 0.0)
+        if y == 0:
+            u[0] = d
+            r[0] = rhs[0]
+        else:
+            u[y] = d - left[y] * right[y - 1] / u[y - 1]
+            r[y] = rhs[y] - right[y - 1] * r[y - 1] / u[y - 1]
+    x[n - 1] = r[n - 1] / u[n - 1]
+    for y in range(n - 1, 0, -1):
+        x[y - 1] = (r[y - 1] - left[y] * x[y]) / u[y - 1]
+
+
+@njit(cache=True)
+def _solve(shifted, c, left, right, periodic, rhs, x, u, r, w, v):
+    """``x (c I - G) = rhs`` (shifted) or ``x (c I + G) = rhs``; on a ring the bond
+    (n-1, 0) is the rank-one term (left[0] e_0 - right[n-1] e_{n-1}) (e_0 - e_{n-1})^T of
+    G, added back by Sherman-Morrison."""
+    if shifted:
+        _solve_shifted(c, left, right, rhs, x, u, r)
+    else:
+        _solve_generator(c, left, right, rhs, x, u, r)
+    if not periodic:
+        return
+    n = rhs.size
+    v[:] = 0.0
+    v[0] = 1.0
+    v[n - 1] = -1.0
+    if shifted:
+        _solve_shifted(c, left, right, v, w, u, r)
+    else:
+        _solve_generator(c, left, right, v, w, u, r)
+    sign = -1.0 if shifted else 1.0
+    xu = left[0] * x[0] - right[n - 1] * x[n - 1]
+    wu = left[0] * w[0] - right[n - 1] * w[n - 1]
+    f = sign * xu / (1.0 + sign * wu)
+    for i in range(n):
+        x[i] -= f * w[i]
+
+
+@njit(cache=True, parallel=True)
+def contour_distribution(p, left, right, periodic, half_steps, out):
+    """``out = p Q^half_steps``, Q = P^2 (half_steps >= 16), by the Talbot contour."""
+    n = p.size
+    nodes = TALBOT_NODES // 2
+    acc = np.zeros((nodes, n))
+    h = TALBOT_NODES / half_steps
+    for k in prange(nodes):
+        theta = (k + 0.5) * (2.0 * np.pi / TALBOT_NODES)
+        cot = 1.0 / np.tan(_ALPHA * theta)
+        w = h * complex(_SIGMA + _MU * theta * cot, _NU * theta)
+        dw = h * complex(_MU * (cot - _ALPHA * theta / np.sin(_ALPHA * theta) ** 2), _NU)
+        # dz = e^{w/2} - 1 without cancellation
+        hr, hi = 0.5 * w.real, 0.5 * w.imag
+        dz = complex(np.expm1(hr) * np.cos(hi) - 2.0 * np.sin(0.5 * hi) ** 2, np.exp(hr) * np.sin(hi))
+        rhs = p.astype(np.complex128)
+        y = np.empty(n, np.complex128)
+        u = np.empty(n, np.complex128)
+        r = np.empty(n, np.complex128)
+        ws = np.empty(n if periodic else 0, np.complex128)
+        vs = np.empty(n if periodic else 0, np.complex128)
+        _solve(True, 2.0 + dz, left, right, periodic, rhs, y, u, r, ws, vs)   # p (zI + P)^-1
+        _solve(False, dz, left, right, periodic, y, rhs, u, r, ws, vs)        # ... (zI - P)^-1
+        weight = np.exp((half_steps + 1) * w) * dw * complex(0.0, -2.0 / TALBOT_NODES)
+        for s in range(n):
+            acc[k, s] = (weight * rhs[s]).real
+    for s in prange(n):
+        total = 0.0
+        for k in range(nodes):
+            total += acc[k, s]
+        out[s] = total

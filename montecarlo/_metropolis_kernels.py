@@ -1,0 +1,127 @@
+"""Kernels of engine "metropolis" (numba, private): the chain sampled step by step."""
+
+import numpy as np
+from numba import njit, prange
+
+from ._chain import acceptance, neighbour
+from ._random import S11, next_draw
+from ._sampling_kernels import BLOCK, fold, quench_walker, record_sample
+
+_ONE, _TWO, _S63 = np.uint64(1), np.uint64(2), np.uint64(63)
+
+
+@njit(cache=True)
+def thresholds(energy, temperature, periodic, thresh):
+    """Acceptance table: ``thresh[2x + d] = ceil(a * 2**53)`` for a move from x to the
+    left (d = 0) or right (d = 1) neighbour with acceptance a (``_chain.acceptance``,
+    0 past a reflecting wall). Built once per temperature stage; serial: O(n_sites)."""
+    n = energy.size
+    for x in range(n):
+        for d in range(2):
+            a = acceptance(energy, x, neighbour(x, d, n, periodic), temperature)
+            thresh[2 * x + d] = np.uint64(np.ceil(a * 2.0**53))
+
+
+@njit(cache=True, inline="always")
+def _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites):
+    """One Metropolis step of a walker at site x (unsigned), branch-free on acceptance.
+
+    ``accept = (u53 - t) >> 63`` is 1 iff u53 < t (both below 2**63): arithmetic, so
+    the compiler cannot turn the unpredictable decision into a branch. The move is
+    +1 or -1 as a uint64 (wrapping); a periodic walker leaving [0, n_sites) is
+    folded back (and its winding counted) by a rarely taken, well predicted branch.
+    """
+    r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
+    d = r & _ONE
+    accept = ((r >> S11) - thresh[_TWO * x + d]) >> _S63
+    x += accept * (_TWO * d) - accept
+    if periodic and x >= n_sites:
+        x, wind = fold(x, wind, n_sites)
+    return x, wind, s0, s1, s2, s3
+
+
+@njit(cache=True)
+def _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap,
+                       quench, energy, inv_scale, mean_acc, m2_acc, positions_out):
+    """One walker through every segment (the general path: any walker, quench or not)."""
+    n_sites = np.uint64(energy.size)
+    x, wind = np.uint64(positions[i]), winding[i]
+    s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+    for k in range(taps.size):
+        if quench:
+            for _ in range(taps[k]):
+                for _ in range(steps_per_tap):
+                    x, wind, s0, s1, s2, s3 = _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites)
+                x, wind, s0, s1, s2, s3 = quench_walker(x, wind, s0, s1, s2, s3, energy, periodic)
+        else:
+            for _ in range(taps[k] * steps_per_tap):
+                x, wind, s0, s1, s2, s3 = _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites)
+        j = record[k]
+        if j >= 0:
+            record_sample(x, wind, b, j, i - first + 1, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i)
+    positions[i], winding[i] = np.int64(x), wind
+    state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
+
+
+@njit(cache=True, parallel=True)
+def advance(
+    positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, inv_scale,
+    mean_acc, m2_acc, positions_out,
+):
+    """Advance every walker through ``taps[k]`` taps of ``steps_per_tap`` Metropolis
+    steps for each segment k (each tap followed by a zero-temperature descent when
+    ``quench``).
+
+    After segment k, if ``record[k] >= 0`` the walker's energy (times ``inv_scale``,
+    a power of two) enters the Welford accumulators ``mean_acc[b, record[k]]`` and
+    ``m2_acc[b, record[k]]`` of its block b, in walker order, and its unwrapped
+    position is written to ``positions_out[record[k], i]`` when ``positions_out``
+    has rows. Nothing is written between recorded segments. Walker 0 of the call
+    must start a block (callers chunk walkers in multiples of ``BLOCK``).
+    ``winding`` counts each periodic walker's net turns around the ring.
+
+    Without quench, walkers go four at a time: their steps are independent, so
+    interleaving them hides the latency of each walker's load-compare-move chain
+    (about 2x faster than one at a time). Each walker's stream and decisions are
+    unchanged.
+    """
+    n_walkers = positions.shape[0]
+    n_sites = np.uint64(energy.size)
+    n_blocks = (n_walkers + BLOCK - 1) // BLOCK
+    for b in prange(n_blocks):
+        first = b * BLOCK
+        stop = min(first + BLOCK, n_walkers)
+        i = first
+        while not quench and i + 4 <= stop:
+            xa, xb, xc, xd = (np.uint64(positions[i]), np.uint64(positions[i + 1]),
+                              np.uint64(positions[i + 2]), np.uint64(positions[i + 3]))
+            wa, wb, wc, wd = winding[i], winding[i + 1], winding[i + 2], winding[i + 3]
+            a0, a1, a2, a3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+            b0, b1, b2, b3 = state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3]
+            c0, c1, c2, c3 = state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3]
+            d0, d1, d2, d3 = state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3]
+            for k in range(taps.size):
+                for _ in range(taps[k] * steps_per_tap):
+                    xa, wa, a0, a1, a2, a3 = _step(xa, wa, a0, a1, a2, a3, thresh, periodic, n_sites)
+                    xb, wb, b0, b1, b2, b3 = _step(xb, wb, b0, b1, b2, b3, thresh, periodic, n_sites)
+                    xc, wc, c0, c1, c2, c3 = _step(xc, wc, c0, c1, c2, c3, thresh, periodic, n_sites)
+                    xd, wd, d0, d1, d2, d3 = _step(xd, wd, d0, d1, d2, d3, thresh, periodic, n_sites)
+                j = record[k]
+                if j >= 0:
+                    n = i - first + 1
+                    record_sample(xa, wa, b, j, n, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i)
+                    record_sample(xb, wb, b, j, n + 1, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 1)
+                    record_sample(xc, wc, b, j, n + 2, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 2)
+                    record_sample(xd, wd, b, j, n + 3, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 3)
+            positions[i], positions[i + 1] = np.int64(xa), np.int64(xb)
+            positions[i + 2], positions[i + 3] = np.int64(xc), np.int64(xd)
+            winding[i], winding[i + 1], winding[i + 2], winding[i + 3] = wa, wb, wc, wd
+            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = a0, a1, a2, a3
+            state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3] = b0, b1, b2, b3
+            state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3] = c0, c1, c2, c3
+            state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
+            i += 4
+        while i < stop:  # quench, or the last block's remainder: one walker at a time
+            _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record,
+                               steps_per_tap, quench, energy, inv_scale, mean_acc, m2_acc, positions_out)
+            i += 1

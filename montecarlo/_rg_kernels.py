@@ -1,0 +1,236 @@
+"""Kernels of engine "rg" (numba, private): the real-space renormalisation of Fisher,
+Le Doussal and Monthus, and the valley bottoms it gives."""
+
+import numpy as np
+from numba import njit
+
+from ._chain import neighbour
+
+
+@njit(cache=True)
+def extrema(energy, periodic):
+    """Sites of the strict local extrema, in order; they alternate min/max. With
+    reflecting walls an end site that is a maximum is left out (the wall is an
+    infinite barrier), so the sequence starts and ends with a minimum."""
+    n = energy.size
+    out = np.empty(n, dtype=np.int64)
+    m = 0
+    for x in range(n):
+        y_left, y_right = neighbour(x, 0, n, periodic), neighbour(x, 1, n, periodic)
+        left = energy[y_left] if y_left >= 0 else np.inf
+        right = energy[y_right] if y_right >= 0 else np.inf
+        v = energy[x]
+        if (v < left and v < right) or (v > left and v > right):
+            out[m] = x
+            m += 1
+    return out[:m]
+
+
+@njit(cache=True, inline="always")
+def _heap_push(hf, hk, hn, size, f, k, nx):
+    i = size
+    hf[i], hk[i], hn[i] = f, k, nx
+    while i > 0:
+        parent = (i - 1) // 2
+        if hf[parent] < hf[i] or (hf[parent] == hf[i] and hk[parent] <= hk[i]):
+            break
+        hf[parent], hf[i] = hf[i], hf[parent]
+        hk[parent], hk[i] = hk[i], hk[parent]
+        hn[parent], hn[i] = hn[i], hn[parent]
+        i = parent
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _heap_pop(hf, hk, hn, size):
+    f, k, nx = hf[0], hk[0], hn[0]
+    size -= 1
+    hf[0], hk[0], hn[0] = hf[size], hk[size], hn[size]
+    i = 0
+    while True:
+        left, right, smallest = 2 * i + 1, 2 * i + 2, i
+        for c in (left, right):
+            if c < size and (hf[c] < hf[smallest] or (hf[c] == hf[smallest] and hk[c] < hk[smallest])):
+                smallest = c
+        if smallest == i:
+            break
+        hf[smallest], hf[i] = hf[i], hf[smallest]
+        hk[smallest], hk[i] = hk[i], hk[smallest]
+        hn[smallest], hn[i] = hn[i], hn[smallest]
+        i = smallest
+    return f, k, nx, size
+
+
+@njit(cache=True)
+def decimate_ring(energy, ext, periodic):
+    """Decimate the extrema ``ext`` (from ``extrema``) in order of increasing barrier.
+
+    Repeatedly the smallest barrier Gamma = |V(e_k+1) - V(e_k)| is removed with both
+    its extrema (a min-heap; stale entries are skipped): the removed minimum's
+    valley joins the minimum across the removed maximum, and an interior bond's
+    neighbours merge into one bond with barrier F1 - F2 + F3 = |V(e_k+2) - V(e_k-1)|.
+    Stops at one minimum (reflecting) or one minimum and one maximum (ring).
+
+    Returns, per decimation in order: Gamma, the removed minimum's site, the removed
+    maximum's site, the site the minimum joins, and the signed displacement from
+    one to the other (across the removed maximum, whichever way round a ring that is).
+    """
+    n = energy.size
+    k_total = ext.size
+    prev = np.arange(-1, k_total - 1)
+    nxt = np.arange(1, k_total + 1)
+    nxt[k_total - 1] = -1
+    if periodic:
+        prev[0] = k_total - 1
+        nxt[k_total - 1] = 0
+    alive = np.ones(k_total, dtype=np.bool_)
+    cap = 2 * k_total + 2
+    hf, hk, hn = np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    size = 0
+    for k in range(k_total):
+        if nxt[k] >= 0 and (periodic or k < k_total - 1):
+            size = _heap_push(hf, hk, hn, size, abs(energy[ext[nxt[k]]] - energy[ext[k]]), k, nxt[k])
+    gamma = np.empty(k_total)
+    removed = np.empty(k_total, dtype=np.int64)
+    removed_max = np.empty(k_total, dtype=np.int64)
+    into = np.empty(k_total, dtype=np.int64)
+    shift = np.empty(k_total, dtype=np.int64)
+    count, done = k_total, 0
+    stop = 2 if periodic else 1
+    while size > 0 and count > stop:
+        f, a, b, size = _heap_pop(hf, hk, hn, size)
+        if not (alive[a] and alive[b] and nxt[a] == b):
+            continue  # stale: one of its extrema is gone or its neighbour changed
+        p, q = prev[a], nxt[b]
+        if energy[ext[a]] < energy[ext[b]]:  # a is the minimum; it escapes rightwards over b
+            low, high, dest, right = a, b, q, True
+        else:  # b is the minimum; it escapes leftwards over a
+            low, high, dest, right = b, a, p, False
+        src, dst = ext[low], ext[dest]
+        if periodic:
+            d = (dst - src) % n if right else -((src - dst) % n)
+        else:
+            d = dst - src
+        gamma[done], removed[done], removed_max[done], into[done], shift[done] = f, src, ext[high], dst, d
+        done += 1
+        alive[a] = False
+        alive[b] = False
+        count -= 2
+        if p >= 0:
+            nxt[p] = q
+        if q >= 0:
+            prev[q] = p
+        if p >= 0 and q >= 0 and count > stop:
+            size = _heap_push(hf, hk, hn, size, abs(energy[ext[q]] - energy[ext[p]]), p, q)
+    return gamma[:done], removed[:done], removed_max[:done], into[:done], shift[:done]
+
+
+@njit(cache=True, inline="always")
+def _bond_before(f1, k1, f2, k2):
+    """The decimation order of bonds: smaller barrier first, ties by left extremum."""
+    return f1 < f2 or (f1 == f2 and k1 < k2)
+
+
+@njit(cache=True)
+def decimate_line(energy, ext):
+    """The decimation between reflecting walls in one left-to-right pass (no heap).
+
+    A bond smaller (in ``_bond_before`` order) than both its neighbours is decimated
+    by the global-order rule too, with the same two extrema and barrier: merged bonds
+    only grow (F1 - F2 + F3 >= max(F1, F3)), so it stays smaller than its neighbours
+    until its turn. The stack keeps the surviving extrema, whose bonds decrease from
+    the bottom (the left wall is an infinite bond); each new extremum can make the
+    bond below the top one a local minimum, and so can each decimation. At the right
+    wall the rest is decimated from the top.
+
+    Returns, in this pass's order: barrier, left extremum (the tie key), and the
+    indices in ``ext`` of the removed minimum and maximum.
+    """
+    k_total = ext.size
+    stack = np.empty(k_total, dtype=np.int64)
+    gamma = np.empty(k_total // 2)
+    left_key = np.empty(k_total // 2, dtype=np.int64)
+    rmin = np.empty(k_total // 2, dtype=np.int64)
+    rmax = np.empty(k_total // 2, dtype=np.int64)
+    top, done = 0, 0
+    for i in range(k_total + 1):
+        if i < k_total:
+            stack[top] = i
+            top += 1
+        while top >= 2:
+            u, v = stack[top - 2], stack[top - 1]
+            if i < k_total:  # the bond (u, v) must precede its right neighbour ...
+                if top < 3:
+                    break
+                u, v, w = stack[top - 3], stack[top - 2], stack[top - 1]
+                f = abs(energy[ext[v]] - energy[ext[u]])
+                if not _bond_before(f, u, abs(energy[ext[w]] - energy[ext[v]]), v):
+                    break
+                if top >= 4:  # ... and its left neighbour
+                    t = stack[top - 4]
+                    if not _bond_before(f, u, abs(energy[ext[u]] - energy[ext[t]]), t):
+                        break
+                stack[top - 3] = w
+            else:  # the right wall: the top bond is the smallest
+                f = abs(energy[ext[v]] - energy[ext[u]])
+            gamma[done], left_key[done] = f, u
+            rmin[done], rmax[done] = (u, v) if energy[ext[u]] < energy[ext[v]] else (v, u)
+            done += 1
+            top -= 2
+    return gamma[:done], left_key[:done], rmin[:done], rmax[:done]
+
+
+@njit(cache=True)
+def join_line(ext, order, rmin, rmax):
+    """Sites of the removed extrema in decimation ``order``, and where each removed
+    minimum goes: the bottom, at that moment, of the valley beyond its maximum (the
+    root of the original neighbour there among the minima already removed)."""
+    parent = np.arange(ext.size)
+    removed = np.empty(order.size, dtype=np.int64)
+    removed_max = np.empty(order.size, dtype=np.int64)
+    into = np.empty(order.size, dtype=np.int64)
+    for j in range(order.size):
+        m, mx = rmin[order[j]], rmax[order[j]]
+        beyond = mx + 1 if m < mx else mx - 1  # the maximum's original neighbour away from m
+        root = beyond
+        while parent[root] != root:
+            root = parent[root]
+        node = beyond
+        while parent[node] != root and node != root:  # compress the path
+            parent[node], node = root, parent[node]
+        parent[m] = root
+        removed[j], removed_max[j], into[j] = ext[m], ext[mx], ext[root]
+    return removed, removed_max, into
+
+
+@njit(cache=True)
+def bottoms(n_sites, gamma, removed, into, shift, basins, sample_gammas, out):
+    """Valley bottoms of walkers at every sample scale, as unwrapped positions.
+
+    ``basins`` are the walkers' unwrapped positions at their starting minimum (the
+    zero-temperature basin); ``sample_gammas`` increase. Decimations with Gamma below
+    a sample's scale are applied as unions (minimum -> the one it joins, with the
+    displacement as weight); each walker's bottom is then its root.
+    """
+    parent = np.arange(n_sites)
+    offset = np.zeros(n_sites, dtype=np.int64)
+    done = 0
+    for j in range(sample_gammas.size):
+        while done < gamma.size and gamma[done] < sample_gammas[j]:
+            parent[removed[done]] = into[done]
+            offset[removed[done]] = shift[done]
+            done += 1
+        for w in range(basins.size):
+            site = basins[w] % n_sites
+            # find the root, summing displacements, then compress the path
+            root, total = site, 0
+            while parent[root] != root:
+                total += offset[root]
+                root = parent[root]
+            node, left = site, total
+            while parent[node] != node:
+                nxt_node, step = parent[node], offset[node]
+                parent[node], offset[node] = root, left
+                left -= step
+                node = nxt_node
+            out[j, w] = basins[w] + total

@@ -1,0 +1,99 @@
+"""What the two sampling engines share: the loop over stages and kernel calls, the
+accumulators, and their cost and memory."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from _mesocompaction.progress import progress_bar
+
+from ._engine import (POSITION_OBSERVABLES, Engine, energy_observables, initial_state, keeps_positions,
+                      position_observables)
+from ._sampling_kernels import BLOCK
+from .results import merge_blocks
+from .schedules import chunked, segments
+
+#: Walker-steps per kernel call: about 0.1 s of work, so progress moves and an
+#: interrupt is answered between calls. Splitting never changes the result.
+CHUNK_WALKER_STEPS = 2 * 10**7
+#: At most this many kernel calls per stage.
+MAX_CALLS = 1000
+
+
+def walker_steps(scene) -> int:
+    """Walker-steps of the whole protocol."""
+    return scene.walkers * sum(s.taps * s.steps_per_tap for s in scene.protocol.stages())
+
+
+def quenched_walker_taps(scene) -> int:
+    """Walker-taps that end with a quench."""
+    return scene.walkers * sum(s.taps for s in scene.protocol.stages() if s.quench)
+
+
+class Sampler(Engine):
+    """A sampling engine: per-walker streams, per-stage tables, kernels that advance the
+    walkers through segments and record at the samples."""
+
+    observables = ("energy", "density") + POSITION_OBSERVABLES
+    #: Bytes per site of the per-stage tables.
+    table_bytes_per_site = 0
+    #: Bytes per walker beyond the shared state (position, start, winding, stream).
+    extra_bytes_per_walker = 0
+
+    def tables(self, ls, walkers: int):
+        """The engine's per-landscape arrays."""
+        raise NotImplementedError
+
+    def stage(self, tables, ls, temperature: float, periodic: bool) -> float:
+        """Prepare ``tables`` for a stage; returns the share of walker-steps that cost work
+        (a draw), which sizes the kernel calls."""
+        raise NotImplementedError
+
+    def advance(self, tables, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
+        raise NotImplementedError
+
+    def memory(self, scene) -> int:
+        w, s, n = scene.walkers, len(scene.sample_taps), scene.n_sites
+        blocks = -(-w // BLOCK)
+        total = w * (8 + 8 + 8 + 32 + self.extra_bytes_per_walker) + self.table_bytes_per_site * n
+        total += 2 * 8 * blocks * s
+        if keeps_positions(scene):
+            # the recorded positions, then their sites and displacements built at the end
+            total += 8 * w * s + 8 * w * s + 8 * w * s
+        if "two_time" in scene.observables:
+            total += 2 * 8 * s * s + 2 * 8 * w * s  # per row: a displacement and its square
+        if "occupation" in scene.observables:
+            total += 2 * 8 * s * n
+        return total
+
+    def run(self, scene, ls, key, progress: bool):
+        periodic = ls.boundary == "periodic"
+        n_samples = len(scene.sample_taps)
+        n_blocks = -(-scene.walkers // BLOCK)
+        mean_acc = np.zeros((n_blocks, n_samples))
+        m2_acc = np.zeros((n_blocks, n_samples))
+        keep = keeps_positions(scene)
+        positions_out = np.empty((n_samples if keep else 0, scene.walkers), dtype=np.int64)
+        scale = ls.energy_scale
+        positions, state = initial_state(scene, key)
+        start = positions.copy()
+        winding = np.zeros(scene.walkers, dtype=np.int64)
+        tables = self.tables(ls, scene.walkers)
+        plan, sample_steps = segments(scene)
+        with progress_bar(walker_steps(scene), self.name, progress) as bar:
+            for stage, taps, record in plan:
+                working = self.stage(tables, ls, stage.temperature, periodic)
+                per_call = int(min(CHUNK_WALKER_STEPS / max(working, 1e-9), 2.0**62))
+                # about 0.1 s of work per call, and never more than MAX_CALLS calls per stage
+                max_taps = max(1, per_call // (scene.walkers * stage.steps_per_tap), -(-stage.taps // MAX_CALLS))
+                for n, r in zip(*chunked(taps, record, max_taps)):
+                    self.advance(tables, (positions, winding, state), periodic, np.array([n], dtype=np.int64),
+                                 np.array([r], dtype=np.int64), stage, ls, 1.0 / scale,
+                                 (mean_acc, m2_acc, positions_out))
+                    bar.update(n * stage.steps_per_tap * scene.walkers)
+        counts = np.full(n_blocks, BLOCK)
+        counts[-1] = scene.walkers - BLOCK * (n_blocks - 1)
+        data = energy_observables(scene, ls, *merge_blocks(mean_acc, m2_acc, counts))
+        if keep:
+            data.update(position_observables(scene, start, positions_out, periodic))
+        return data, sample_steps, {}

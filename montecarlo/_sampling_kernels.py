@@ -1,0 +1,51 @@
+"""Kernel pieces both sampling engines share (numba, private): accumulation blocks,
+recording a sample, the ring's fold and the quench of walkers."""
+
+import numpy as np
+from numba import njit
+
+from ._chain import descend
+
+#: Walkers per accumulation block: statistics are summed within a block in walker
+#: order and blocks are merged in block order, so results do not depend on threads.
+BLOCK = 256
+
+_ZERO, _ONE = np.uint64(0), np.uint64(1)
+
+
+@njit(cache=True, inline="always")
+def fold(x, wind, n_sites):
+    """Fold a periodic walker (unsigned site) that left [0, n_sites) by one site back
+    onto the ring; count the winding."""
+    if x == n_sites:
+        return _ZERO, wind + 1
+    return n_sites - _ONE, wind - 1
+
+
+@njit(cache=True, inline="always")
+def quench_walker(x, wind, s0, s1, s2, s3, energy, periodic):
+    """``_chain.descend`` for a walker held as an unsigned site (the samplers' form)."""
+    xi, wind, s0, s1, s2, s3 = descend(np.int64(x), wind, s0, s1, s2, s3, energy, periodic)
+    return np.uint64(xi), wind, s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
+def record_sample(x, wind, b, j, count, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i):
+    """Welford update of block b, sample j with the walker's energy; its unwrapped
+    position ``x + wind * n_sites`` when positions are kept."""
+    e = energy[x] * inv_scale
+    delta = e - mean_acc[b, j]
+    mean_acc[b, j] += delta / count
+    m2_acc[b, j] += delta * (e - mean_acc[b, j])
+    if positions_out.shape[0] > 0:
+        positions_out[j, i] = np.int64(x) + wind * np.int64(n_sites)
+
+
+@njit(cache=True)
+def descend_walkers(positions, winding, state, energy, periodic):
+    """Move every walker to rest at zero temperature (``_chain.descend``); serial, it
+    costs a few steps per walker."""
+    for i in range(positions.shape[0]):
+        s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+        positions[i], winding[i], s0, s1, s2, s3 = descend(positions[i], winding[i], s0, s1, s2, s3, energy, periodic)
+        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3

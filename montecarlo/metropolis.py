@@ -1,0 +1,42 @@
+"""Engine "metropolis": the chain sampled step by step.
+
+Every walker draws one 64-bit number per step: its bit 0 is the proposed direction,
+its top 53 bits decide acceptance against a table built once per temperature stage
+(``_metropolis_kernels.thresholds``). Walkers advance four at a time, so the latency
+of each walker's load-compare-move chain overlaps with the others'.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _metropolis_kernels as kernels
+from ._sampling import Sampler, quenched_walker_taps, walker_steps
+
+__all__ = ["Metropolis", "WALKER_STEPS_PER_SECOND", "QUENCH_STEPS"]
+
+#: Measured throughput on 2 threads of a 2-core machine (``benchmarks/throughput.py``:
+#: 4.4e8 to 5.0e8 walker-steps/s on a Sinai landscape of 2^20 sites, 1e4 walkers).
+WALKER_STEPS_PER_SECOND = 4.5e8
+#: The cost of one walker's quench in walker-steps (a descent of a few sites, walked one
+#: walker at a time): measured 1e4 walkers x 1e4 quenched taps of one step on 1e4 sites.
+QUENCH_STEPS = 8
+
+
+class Metropolis(Sampler):
+    name = "metropolis"
+    table_bytes_per_site = 16
+
+    def tables(self, ls, walkers):
+        return np.empty(2 * ls.n_sites, dtype=np.uint64)
+
+    def stage(self, thresh, ls, temperature, periodic):
+        kernels.thresholds(ls.energy, temperature, periodic, thresh)
+        return 1.0  # every step costs a draw
+
+    def advance(self, thresh, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
+        kernels.advance(*walkers, thresh, periodic, taps, record, stage.steps_per_tap, stage.quench, ls.energy,
+                        inv_scale, *acc)
+
+    def seconds(self, scene, ls):
+        return (walker_steps(scene) + QUENCH_STEPS * quenched_walker_taps(scene)) / WALKER_STEPS_PER_SECOND

@@ -1,0 +1,50 @@
+"""Engine "rejection_free": the same chain sampled without simulating rejections.
+
+At each visit of a site the walker draws the geometric number of steps it stays
+(success probability: the chance of moving in one step) and then the direction of its
+move, so a step costs nothing unless the walker moves: far faster than "metropolis"
+when acceptance is low (cold scenes), slower when most proposals are accepted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _rejection_free_kernels as kernels
+from ._sampling import Sampler, quenched_walker_taps, walker_steps
+from .descent import basin_weights, resting_acceptance
+
+__all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
+
+#: Measured throughput on 2 threads of a 2-core machine (``benchmarks/throughput.py``,
+#: the sampler crossover: 1e4 walkers, 4e4 steps, 2^20 sites): moves per second, and
+#: the fixed cost of a walker-tap that ends with a quench or a sample.
+MOVES_PER_SECOND = 1.2e8
+WALKER_TAPS_PER_SECOND = 1.0e8
+
+
+class RejectionFree(Sampler):
+    name = "rejection_free"
+    # log_stay and right_thresh, and the basin weights (built from two descent maps
+    # and two counts of them, 40 bytes per site at their peak)
+    table_bytes_per_site = 16 + 40
+    extra_bytes_per_walker = 8  # the pending holding time
+
+    def tables(self, ls, walkers):
+        return (np.empty(ls.n_sites), np.empty(ls.n_sites, dtype=np.uint64), np.empty(walkers), basin_weights(ls))
+
+    def stage(self, tables, ls, temperature, periodic):
+        log_stay, right_thresh, wait, basins = tables
+        kernels.tables(ls.energy, temperature, periodic, log_stay, right_thresh)
+        wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
+        return basins @ -np.expm1(log_stay)  # one draw per move: the acceptance at rest
+
+    def advance(self, tables, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
+        log_stay, right_thresh, wait, _ = tables
+        positions, winding, state = walkers
+        kernels.advance(positions, winding, state, wait, log_stay, right_thresh, periodic, taps, record,
+                        stage.steps_per_tap, stage.quench, ls.energy, inv_scale, *acc)
+
+    def seconds(self, scene, ls):
+        moves = resting_acceptance(scene, ls) * walker_steps(scene)
+        return moves / MOVES_PER_SECOND + quenched_walker_taps(scene) / WALKER_TAPS_PER_SECOND
