@@ -1,9 +1,11 @@
-"""Energy conservation of velocity Verlet without dissipation (fixed box)."""
+"""Energy of velocity Verlet at fixed box: conserved without dissipation, and with the
+seed's dashpots and drag lost exactly as fast as they dissipate."""
 
 import numpy as np
 import pytest
 
-from dem_link import Material, Simulation, prepare, random_packing
+import dem_naive
+from dem_link import Material, Packing, Simulation, prepare, random_packing
 
 
 @pytest.fixture(scope="module")
@@ -28,17 +30,20 @@ def dense():
     return p, v
 
 
+def agitated(p, v, *, dt=None, material=None):
+    """The dense packing with velocities ``v`` (and optionally another material)."""
+    mat = p.material if material is None else material
+    return Simulation(Packing(radii=p.radii, positions=p.positions, velocities=v, box=p.box,
+                              material=mat), dt=dt)
+
+
 def energy(sim):
     m = sim.measure()
     return m["kinetic_energy"] + m["elastic_energy"]
 
 
-def trajectory_energy(p, v, dt, t_end, every_t):
-    from dem_link import Packing
-    q = Packing(radii=p.radii, positions=p.positions, velocities=v, box=p.box,
-                material=p.material)
-    sim = Simulation(q, dt=dt)
-    per = int(round(every_t / dt))
+def energies(sim, t_end, every_t):
+    per = int(round(every_t / sim.dt))
     out = [energy(sim)]
     for _ in range(int(round(t_end / every_t))):
         sim.advance(per)
@@ -46,16 +51,55 @@ def trajectory_energy(p, v, dt, t_end, every_t):
     return np.array(out)
 
 
+def contacts(sim):
+    """The overlapping pairs (i, j), i < j, found over all pairs."""
+    i, j, *_ = dem_naive.pair_table(sim.pos, sim.radius, sim.box)
+    return set(zip(i.tolist(), j.tolist()))
+
+
 def test_energy_drift_default_step(dense):
     p, v = dense
-    dt = p.material.default_time_step()
-    e = trajectory_energy(p, v, dt, 10_000 * dt, 10 * dt)
+    sim = agitated(p, v)
+    before = contacts(sim)
+    e = energies(sim, 10_000 * sim.dt, 10 * sim.dt)
+    after = contacts(sim)
+    # not a trivially harmonic system: contacts opened and closed on the way (the force
+    # has a kink at zero overlap); measured 222 of 898 opened, 122 new; 5 % each required
+    assert len(before - after) > 0.05 * len(before)
+    assert len(after - before) > 0.05 * len(before)
     # drift: change of the mean energy between the first and last 1000 steps (the
     # bounded O(dt^2) oscillation of Verlet averages out); required below 1e-6
     drift = abs(e[-100:].mean() - e[:100].mean()) / e.mean()
     assert drift < 1e-6
-    # the contacts did change, so this is not a trivially harmonic system
-    assert np.ptp(e) > 0
+
+
+def test_energy_balance_with_dissipation(dense):
+    """Seed's material: E(t) - E(0) = -(work of the dashpots and the drag up to t)."""
+    p, v = dense
+    mat = Material()
+    sim = agitated(p, v, material=mat)
+
+    def energy_and_power():
+        # dissipated power [W] from the all-pairs twin: gamma_n (d delta/dt)^2 per contact,
+        # gamma_b v^2 per sphere (fixed box: no affine part)
+        i, j, l, nv, delta, f = dem_naive.contact_forces(sim.pos, sim.vel, sim.radius, sim.box,
+                                                         (0.0, 0.0, 0.0), mat.k_n, mat.gamma_n)
+        ddot = -np.sum((sim.vel[j] - sim.vel[i]) * nv, axis=1)
+        return energy(sim), mat.gamma_n * np.sum(ddot ** 2) + mat.gamma_b * np.sum(sim.vel ** 2)
+
+    kinetic0 = sim.measure()["kinetic_energy"]
+    samples = [energy_and_power()]
+    for _ in range(1000):
+        sim.advance(1)
+        samples.append(energy_and_power())
+    e, power = np.array(samples).T
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * sim.dt)])
+    # the dissipation is not negligible: measured 55 % of the initial kinetic energy
+    assert work[-1] > 0.3 * kinetic0
+    # basis: the balance error is O(dt^2) (trapezoid rule, the dashpot and drag of the
+    # integrator use the predicted velocity): measured 8e-4, 2e-4 and 4.5e-5 of the
+    # work at dt, dt/2 and dt/4; 2e-3 allowed at the default step
+    assert np.abs(e - e[0] + work).max() < 2e-3 * work[-1]
 
 
 def test_second_order_convergence(dense):
@@ -64,7 +108,7 @@ def test_second_order_convergence(dense):
     t_end = 2000 * dt
     errs = []
     for h in (dt, dt / 2, dt / 4):
-        e = trajectory_energy(p, v, h, t_end, 20 * dt)
+        e = energies(agitated(p, v, dt=h), t_end, 20 * dt)
         errs.append(np.abs(e - e[0]).max() / e[0])
     ratios = np.array(errs[:-1]) / np.array(errs[1:])
     # basis: velocity Verlet energy error is O(dt^2): halving dt divides it by 4;
