@@ -23,8 +23,11 @@ def histories():
 @pytest.mark.slow
 def test_phi_j_range_and_coordination(histories):
     hist, _ = histories
-    # REFERENCE.md 3 [measured]: phi_J ~ 0.66 for w = 3; the issue asks 0.64..0.68
-    assert np.all((hist["phi_J"] > 0.64) & (hist["phi_J"] < 0.68))
+    # REFERENCE.md 3 [measured]: phi_J ~ 0.66 for w = 3; the shipped reference (N = 1000,
+    # unloading at 300 1/s) has 0.661-0.667. Allowed 0.655-0.672 for the scatter of
+    # N = 400 (~0.002), the other amplitudes and rate (measured here 0.658-0.669).
+    # Equal spheres jam near 0.64 (O'Hern 2003: 0.639), outside the range.
+    assert np.all((hist["phi_J"] > 0.655) & (hist["phi_J"] < 0.672)), hist["phi_J"].values
     # isostaticity of frictionless spheres: C* -> 6 at jamming (O'Hern 2003); 0.5 allowed
     assert np.all(np.abs(hist["coordination_J"] - 6.0) < 0.5)
 
@@ -47,6 +50,22 @@ def test_pressure_linear_just_above_jamming(histories):
             # and the exponent of p* against phi - phi_J is near 1 (not 1.5 or 2)
             e = np.polyfit(np.log(x - pj), np.log(y), 1)[0]
             assert 0.8 < e < 1.3, (a, m, e)
+
+
+@pytest.mark.slow
+def test_pressure_slope_from_the_contact_law(histories):
+    """d p*/d phi just above jamming against the affine estimate of linear springs.
+
+    Affine overlaps delta = d (phi - phi_J) / (3 phi_J) of C contacts per sphere of
+    diameter d, each pushing with k_n delta along its branch vector d, give the virial
+    pressure p = C k_n (phi - phi_J) / (3 pi d), i.e. d p*/d phi = C / (3 pi), about 0.65
+    at C = 6. The affine response bounds the bulk stiffness from above (non-affine
+    relaxation can only lower it); w = 3 raises the estimate by under 10 %.
+    """
+    hist, _ = histories
+    ratio = hist["p_slope"] / (hist["coordination_J"] / (3 * np.pi))
+    # measured 0.63-0.69; a pressure off by a factor 2 gives 0.32 or 1.3
+    assert np.all((ratio > 0.5) & (ratio < 1.1)), ratio.values
 
 
 @pytest.mark.slow
