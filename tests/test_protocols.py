@@ -84,27 +84,41 @@ def test_annealing_retraces_the_reversible_branch():
 
 @pytest.mark.parametrize("t_before, t_after", [(0.5, 1.0), (1.0, 0.5)])
 def test_memory_effect_signs(t_before, t_after):
-    """After a jump up the density first falls, then compaction runs faster than
-    before; a jump down gives the opposite transient (Josserand et al. 2000)."""
+    """After a jump up the density first falls, then compaction runs faster than at
+    constant temperature; a jump down gives the opposite transient and slower
+    compaction (Josserand et al. 2000). Both against a control run that stays at
+    ``t_before`` for the same taps: same landscape, seed and walkers."""
     ls = landscape.sinai(10_000, seed=3)
     walkers, taps = 10_000, [0, 5000, 10_000, 10_010, 15_000, 20_000]
-    ds = montecarlo.run(Scene(landscape=ls, walkers=walkers, seed=1, samples=taps, observables=("positions",),
-                              protocol=Jump(temperature_before=t_before, temperature_after=t_after,
-                                            taps_before=10_000, taps_after=10_000)))
-    nu = ls.density(ls.energy[ds.positions.values])  # per walker and sample
+    scene = Scene(landscape=ls, walkers=walkers, seed=1, samples=taps, observables=("positions",),
+                  protocol=Jump(temperature_before=t_before, temperature_after=t_after,
+                                taps_before=10_000, taps_after=10_000))
+    jump = montecarlo.run(scene)
+    control = montecarlo.run(scene.replace(protocol=Tapping(temperature=t_before, taps=20_000)))
+    # Same seed, same first stage: every walker's path is the control's up to the jump,
+    # so the two runs can be compared walker by walker.
+    before = taps.index(10_000) + 1
+    np.testing.assert_array_equal(jump.positions.values[:before], control.positions.values[:before])
 
-    def change(a, b):
-        """Mean density change between taps a and b over walkers, and its standard error."""
-        d = nu[taps.index(b)] - nu[taps.index(a)]
-        return d.mean(), d.std() / np.sqrt(walkers)
+    def change(ds, a, b):
+        """Each walker's density change between taps a and b."""
+        nu = ls.density(ls.energy[ds.positions.values])
+        return nu[taps.index(b)] - nu[taps.index(a)]
 
-    transient, se_t = change(10_000, 10_010)
-    before, se_b = change(5000, 10_000)
-    after, se_a = change(15_000, 20_000)
+    def effect(a, b):
+        """Mean over walkers of (jump - control) change between taps a and b, and its
+        standard error from the walkers' variance (independent walkers, paired runs)."""
+        d = change(jump, a, b) - change(control, a, b)
+        return d.mean(), d.std(ddof=1) / np.sqrt(walkers)
+
     sign = 1 if t_after > t_before else -1
-    # 5 standard errors of each measured change (independent walkers).
+    transient, se_t = effect(10_000, 10_010)
+    rate, se_r = effect(15_000, 20_000)
+    # Measured (seed 1): transient -0.0073 +- 0.00016 (up), +0.0064 +- 0.00015 (down);
+    # rate +0.0121 +- 0.0008 (up), -0.0075 +- 0.0006 (down): 13 to 45 standard errors.
+    # Asserted: 5 standard errors of each paired difference, in the predicted direction.
     assert -sign * transient > 5 * se_t
-    assert sign * (after - before) > 5 * np.hypot(se_a, se_b)
+    assert sign * rate > 5 * se_r
 
 
 @pytest.mark.parametrize(

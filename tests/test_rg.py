@@ -123,16 +123,37 @@ def test_two_walkers_share_a_valley(big, c, p_same):
 
 
 def test_metropolis_walkers_sit_in_the_valley_the_rg_predicts():
+    """The RG with the default t0 puts the walkers where Metropolis finds them, and
+    better than with t0 shifted by a factor e^2 either way."""
     ls = landscape.sinai(10**6, seed=3)
     scene = Scene(landscape=ls, walkers=5000, protocol=Tapping(temperature=1.0, taps=10**5), samples=[0, 10**5],
-                  seed=2, observables=("positions", "energy", "density"))
-    predicted = montecarlo.run(scene, engine="rg")
-    sampled = montecarlo.run(scene, engine="rejection_free")  # the same chain, same starts
-    np.testing.assert_array_equal(predicted.positions[0], sampled.positions[0])
-    # A sampled walker is "in" a valley if its zero-temperature descent ends in it.
+                  seed=2, observables=("positions",))
+    sampled = montecarlo.run(scene, engine="rejection_free")
+    predicted = montecarlo.run(scene, engine="rg")  # log_t0 = rg.DEFAULT_LOG_T0
+    np.testing.assert_array_equal(predicted.positions[0], sampled.positions[0])  # the same chain, same starts
+    decimation = rg.decimate(ls)
+    descent = rg.descend_sites(ls, sampled.positions.values[-1])  # the local minimum each walker sits above
+    bottom = predicted.positions.values[-1]
+    n_eff = _valleys(bottom)  # walkers in one valley are correlated: count valleys (about 3200), not walkers
+
+    # 1. A sampled walker is "in" the RG valley if its descent ends in it at the same Gamma.
+    # Measured over six landscape and walker seeds (3/2, 4/2, 5/7, 6/8, 7/9, 8/10): 0.877..0.890,
+    # binomial SE sqrt(0.88 * 0.12 / 3200) = 0.006; asserted 0.85, 5 SE below the lowest.
+    # (Not sensitive to a too-small t0: a larger Gamma has larger valleys, which hold more walkers.)
     gamma = rg.scale(1.0, [10**5])
-    where = rg.valley_bottoms(rg.decimate(ls), rg.descend_sites(ls, sampled.positions.values[-1]), gamma)[0]
-    assert np.mean(where % ls.n_sites == predicted.positions.values[-1]) >= 0.70
+    where = rg.valley_bottoms(decimation, descent, gamma)[0] % ls.n_sites
+    assert np.mean(where == bottom) > 0.85
+
+    # 2. Sensitive to t0 both ways: the fraction of walkers whose local minimum is the RG
+    # bottom itself peaks at the default log_t0. Measured over the six seeds: 0.340..0.355 at
+    # log_t0 = 4, 0.045 +- 0.004 lower at 2 and 0.058 +- 0.003 lower at 6, i.e. 7.7..10.1 and
+    # 9.4..10.9 standard errors of the paired difference (walker by walker, n_eff valleys).
+    # Asserted: 5 standard errors.
+    at_bottom = descent % ls.n_sites == bottom
+    for shift in (-2.0, 2.0):
+        other = montecarlo.run(scene, engine="rg", log_t0=rg.DEFAULT_LOG_T0 + shift).positions.values[-1]
+        d = at_bottom.astype(float) - (descent % ls.n_sites == other)
+        assert d.mean() > 5 * d.std(ddof=1) / np.sqrt(n_eff), f"log_t0 shifted by {shift}"
     assert predicted.attrs["engine"] == "rg" and predicted.attrs["rg_log_t0"] == 4.0
 
 

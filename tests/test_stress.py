@@ -9,7 +9,7 @@ import pytest
 import landscape
 import montecarlo
 from landscape import Landscape
-from montecarlo import Scene, Tapping, _kernels, rg
+from montecarlo import Scene, Tapping, _metropolis_kernels, _rejection_free_kernels, rg
 
 SAMPLERS = ["metropolis", "rejection_free"]
 
@@ -30,33 +30,74 @@ def test_acceptance_tables_stay_in_range(temperature, boundary):
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # no overflow or invalid-value warning either
             thresh = np.empty(2 * ls.n_sites, dtype=np.uint64)
-            _kernels.metropolis_thresholds(ls.energy, temperature, boundary == "periodic", thresh)
+            _metropolis_kernels.thresholds(ls.energy, temperature, boundary == "periodic", thresh)
             log_stay, right = np.empty(ls.n_sites), np.empty(ls.n_sites, dtype=np.uint64)
-            _kernels.rejection_free_tables(ls.energy, temperature, boundary == "periodic", log_stay, right)
+            _rejection_free_kernels.tables(ls.energy, temperature, boundary == "periodic", log_stay, right)
         assert thresh.max() <= 2**53  # acceptance = thresh / 2**53 lies in [0, 1]
         assert np.all(log_stay <= 0) and not np.isnan(log_stay).any()  # log(1 - a), a in [0, 1]
         assert right.max() <= 2**53
 
 
+def _walls_and_minima(ls):
+    """Each site's compartment in ``_huge_landscape``: the runs of sites below +1e300
+    (barriers of ~1e300 fence them in), and the deepest site of each; -1 on a wall."""
+    wall = ls.energy == 1e300
+    run = np.cumsum(wall)  # a new compartment starts after every wall site
+    run[wall] = -1
+    bottoms = {r: np.flatnonzero(run == r)[np.argmin(ls.energy[run == r])] for r in np.unique(run[~wall])}
+    return run, bottoms
+
+
 @pytest.mark.parametrize("engine", SAMPLERS)
 @pytest.mark.parametrize("temperature", [1e-8, 1.0, 1e8])
-def test_huge_energies_give_finite_results(engine, temperature):
+def test_huge_energies_give_the_walkers_own_values(engine, temperature):
     ls = _huge_landscape()
     ds = montecarlo.run(Scene(landscape=ls, walkers=500, seed=1, protocol=Tapping(temperature=temperature, taps=300),
                               observables=("energy", "density", "positions")), engine=engine)
-    assert np.isfinite(ds.energy).all() and np.isfinite(ds.density).all() and np.isfinite(ds.density_var).all()
-    # The energy variance of walkers spread over ±1e300 is ~1e600: beyond float64, reported as inf, never NaN.
-    assert not np.isnan(ds.energy_var).any()
     assert ds.positions.min() >= 0 and ds.positions.max() < ls.n_sites
-    # No walker ever climbs onto a 1e300 site from below at these temperatures.
-    start_high = ls.energy[ds.positions.values[0]] == 1e300
-    assert np.all(ls.energy[ds.positions.values[-1, ~start_high]] < 1e300)
+    # The observables are those of the sampled sites, computed as the engines do in units of
+    # the energy scale s = 1e300 (so no sum overflows): the same up to the rounding of a sum
+    # of 500 terms of size <= 1 (1e-12 relative to s).
+    s = ls.energy_scale
+    scaled = ls.energy[ds.positions.values] / s
+    np.testing.assert_allclose(ds.energy / s, scaled.mean(axis=1), rtol=0, atol=1e-12)
+    span = (ls.v_mean - ls.v_min) / s
+    np.testing.assert_allclose(ds.density, 1 - (scaled.mean(axis=1) - ls.v_min / s) / span, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ds.density_var, scaled.var(axis=1) / span**2, rtol=1e-9, atol=1e-12)
+    assert np.all(ds.density <= 1) and np.all(ds.energy >= ls.v_min)  # nothing below the deepest site
+    # The energy variance of walkers spread over ±1e300 is ~1e600: beyond float64, reported as inf,
+    # never NaN; where it fits in float64 it is the walkers' variance.
+    with np.errstate(over="ignore"):
+        var = scaled.var(axis=1) * s * s
+    np.testing.assert_array_equal(np.isinf(ds.energy_var), np.isinf(var))
+    np.testing.assert_allclose(ds.energy_var.values[np.isfinite(var)], var[np.isfinite(var)], rtol=1e-9)
+    assert np.isinf(var).any()  # the check above meets the overflow (walkers both on ±1e300 sites and off them)
+    # No walker ever climbs onto a 1e300 site from below at these temperatures, nor crosses
+    # one (a barrier of ~1e300 >> T): it stays in the compartment it started in.
+    run, _ = _walls_and_minima(ls)
+    start, end = ds.positions.values[0], ds.positions.values[-1]
+    inside = run[start] >= 0
+    assert np.all(ls.energy[end[inside]] < 1e300)
+    np.testing.assert_array_equal(run[end[inside]], run[start[inside]])
 
 
 def test_rg_on_huge_energies():
-    ds = montecarlo.run(Scene(landscape=_huge_landscape(), walkers=300, seed=2,
-                              protocol=Tapping(temperature=1.0, taps=10**15)), engine="rg")
-    assert np.isfinite(ds.density).all()
+    """At Gamma = ln(1e15) - 4 = 30.5 every barrier inside a compartment (N(0, 1) energies)
+    is crossed and none of its ~1e300 walls: each walker sits at its compartment's deepest
+    site; one started on a wall descends into one of the two neighbours first."""
+    ls = _huge_landscape()
+    ds = montecarlo.run(Scene(landscape=ls, walkers=300, seed=2, samples=[0, 10**15],
+                              observables=("positions", "density"), protocol=Tapping(temperature=1.0, taps=10**15)),
+                        engine="rg")
+    run, bottoms = _walls_and_minima(ls)
+    start, end = ds.positions.values
+    for x, y in zip(start, end):
+        sides = [run[z] for z in (x - 1, x + 1) if 0 <= z < ls.n_sites]  # reflecting: no neighbour past a wall
+        expected = {bottoms[run[x]]} if run[x] >= 0 else {bottoms[r] for r in sides if r >= 0}
+        assert y in expected, (x, y)
+    s = ls.energy_scale
+    nu = 1 - (np.mean(ls.energy[end] / s) - ls.v_min / s) / ((ls.v_mean - ls.v_min) / s)
+    assert abs(float(ds.density[-1]) - nu) < 1e-12
 
 
 def test_a_trillion_steps_per_walker_rejection_free():
@@ -113,13 +154,28 @@ def test_a_hundred_million_sites_within_memory():
     import resource
 
     ls = landscape.sinai(10**8, seed=11)
-    scene = Scene(landscape=ls, walkers=10_000, seed=1, protocol=Tapping(temperature=1.0, taps=1000))
+    scene = Scene(landscape=ls, walkers=10_000, seed=1, protocol=Tapping(temperature=1.0, taps=1000), samples=[0, 1000],
+                  observables=("density", "positions"))
+    gained = {}
     for engine in SAMPLERS:
         ds = montecarlo.run(scene, engine=engine)
-        assert np.isfinite(ds.density).all() and ds.density[-1] > ds.density[0]
+        nu = ls.density(ls.energy[ds.positions.values])  # (tap 0, tap 1000) x walker
+        np.testing.assert_allclose(ds.density, nu.mean(axis=1), rtol=0, atol=1e-12)
+        # A uniform start is the site average: density 0 within 5 standard errors (walkers' variance;
+        # measured -0.56 SE).
+        assert abs(nu[0].mean()) < 5 * nu[0].std(ddof=1) / np.sqrt(scene.walkers)
+        # The walkers compact: each one's density change, averaged, beyond 5 standard errors
+        # (measured 3.98e-4 +- 4.2e-6 metropolis, 3.93e-4 +- 4.1e-6 rejection_free: 95 SE).
+        d = nu[1] - nu[0]
+        gained[engine] = d.mean(), d.std(ddof=1) / np.sqrt(scene.walkers)
+        assert gained[engine][0] > 5 * gained[engine][1]
+    # Both engines sample the same chain: their mean gains agree within 5 standard errors
+    # (measured 0.9; the shared starts only make the difference smaller).
+    (a, se_a), (b, se_b) = gained.values()
+    assert abs(a - b) < 5 * np.hypot(se_a, se_b)
     # peak resident memory: the landscape, its acceptance tables (16 B/site) and copies
     # made while generating it; 6 GB leaves room for the interpreter and numba
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kB
     assert peak < 6 * 2**30, f"peak resident memory {peak / 2**30:.1f} GiB"
     with pytest.raises(ValueError, match="engine 'exact' on this scene needs about"):
-        montecarlo.run(scene, engine="exact")
+        montecarlo.run(scene.replace(observables=("density",)), engine="exact")
