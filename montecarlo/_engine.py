@@ -68,6 +68,24 @@ def keeps_positions(scene) -> bool:
     return any(o in scene.observables for o in POSITION_OBSERVABLES)
 
 
+def position_memory(scene) -> int:
+    """Peak bytes of ``position_observables`` beyond the recorded positions: the sites
+    (a copy on a ring), then the largest of what each observable builds in turn (a
+    displacement and its square, the same per row of a two-time table with a mask, or
+    the per-sample counts of the occupation and their stack)."""
+    w, s, n = scene.walkers, len(scene.sample_taps), scene.n_sites
+    obs = scene.observables
+    sites = 8 * w * s if scene.landscape.boundary == "periodic" else 0
+    parts = [0]
+    if "msd" in obs or "mad" in obs:
+        parts.append(2 * 8 * w * s)
+    if "two_time" in obs:
+        parts.append(2 * 8 * w * s + w * s + 2 * 8 * s * s)
+    if "occupation" in obs:
+        parts.append(2 * 8 * s * n)
+    return sites + max(parts)
+
+
 def sites_of(unwrapped, n: int, periodic: bool):
     """The sites of unwrapped positions. Only a ring wraps; between reflecting walls a
     position must already be a site, and one outside is an error, never hidden by
@@ -88,17 +106,18 @@ def position_observables(scene, start, unwrapped, periodic: bool) -> dict:
     data = {}
     if "positions" in scene.observables:
         data["positions"] = (("tap", "walker"), sites)
-    displacement = (unwrapped - start).astype(np.float64)
-    if "msd" in scene.observables:
-        data["msd"] = (("tap",), np.mean(displacement**2, axis=1))
-    if "mad" in scene.observables:
-        data["mad"] = (("tap",), np.mean(np.abs(displacement), axis=1))
-    del displacement
+    if "msd" in scene.observables or "mad" in scene.observables:
+        displacement = np.subtract(unwrapped, start, dtype=np.float64)  # exact below 2**53 sites
+        if "msd" in scene.observables:
+            data["msd"] = (("tap",), np.mean(displacement**2, axis=1))
+        if "mad" in scene.observables:
+            data["mad"] = (("tap",), np.mean(np.abs(displacement), axis=1))
+        del displacement
     if "two_time" in scene.observables:
         s = unwrapped.shape[0]
         msd2, overlap = np.empty((s, s)), np.empty((s, s))
         for j in range(s):
-            d = (unwrapped - unwrapped[j]).astype(np.float64)
+            d = np.subtract(unwrapped, unwrapped[j], dtype=np.float64)
             msd2[j] = np.mean(d**2, axis=1)
             overlap[j] = np.mean(sites == sites[j], axis=1)
         data["two_time_msd"] = (("tap_w", "tap"), msd2)

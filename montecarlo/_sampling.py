@@ -8,7 +8,7 @@ import numpy as np
 from _mesocompaction.progress import progress_bar
 
 from ._engine import (POSITION_OBSERVABLES, Engine, energy_observables, initial_state, keeps_positions,
-                      position_observables)
+                      position_memory, position_observables)
 from ._sampling_kernels import BLOCK
 from .results import merge_blocks
 from .schedules import chunked, segments
@@ -53,17 +53,13 @@ class Sampler(Engine):
         raise NotImplementedError
 
     def memory(self, scene) -> int:
+        """The walkers' state, the tables, the accumulators, the recorded positions and
+        what the observables build from them (counted allocation by allocation)."""
         w, s, n = scene.walkers, len(scene.sample_taps), scene.n_sites
-        blocks = -(-w // BLOCK)
         total = w * (8 + 8 + 8 + 32 + self.extra_bytes_per_walker) + self.table_bytes_per_site * n
-        total += 2 * 8 * blocks * s
+        total += 2 * 8 * -(-w // BLOCK) * s
         if keeps_positions(scene):
-            # the recorded positions, then their sites and displacements built at the end
-            total += 8 * w * s + 8 * w * s + 8 * w * s
-        if "two_time" in scene.observables:
-            total += 2 * 8 * s * s + 2 * 8 * w * s  # per row: a displacement and its square
-        if "occupation" in scene.observables:
-            total += 2 * 8 * s * n
+            total += 8 * w * s + position_memory(scene)
         return total
 
     def run(self, scene, ls, key, progress: bool):

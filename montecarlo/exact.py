@@ -185,13 +185,24 @@ class Exact(Engine):
         return total
 
     def memory(self, scene) -> int:
-        """Per-node sums and per-thread complex solves of the contour, the distributions
-        and move probabilities, and the recorded occupation."""
-        n = scene.n_sites
-        threads = numba.get_num_threads()
-        per_thread = 6 * 16 * n  # complex work vectors of one node (two more on a ring)
-        occupation = 2 * 8 * n * len(scene.sample_taps) if "occupation" in scene.observables else 0
-        return (kernels.TALBOT_NODES // 2) * 8 * n + threads * per_thread + occupation + 8 * 8 * n
+        """Counted allocation by allocation: the start and current distributions, the
+        scaled energies, the move probabilities and a temporary (6 floats per site), then
+        the largest of what the stages need: the contour's per-node sums (12 floats per
+        site) and the complex work vectors of the node each thread solves (4 per site, 6
+        on a ring); direct steps' two buffers; a quench's descent map and buffers (4 per
+        site); and the recorded occupation."""
+        n, s = scene.n_sites, len(scene.sample_taps)
+        parts = [0]
+        for stage in scene.protocol.stages():
+            if stage.quench:
+                parts.append(4 * 8)
+            elif stage.taps * stage.steps_per_tap >= DIRECT_STEPS:
+                work = 6 if scene.landscape.boundary == "periodic" else 4
+                parts.append((kernels.TALBOT_NODES // 2) * 8 + numba.get_num_threads() * work * 16)
+            else:
+                parts.append(2 * 8)
+        occupation = 8 * n * s if "occupation" in scene.observables else 0
+        return (6 * 8 + max(parts)) * n + occupation
 
     def run(self, scene, ls, key, progress: bool):
         n = ls.n_sites

@@ -172,7 +172,8 @@ class Annealing(_Protocol):
 
     Each cycle runs ``taps_per_temperature`` taps at every temperature of the
     ascending ramp (branch "up"), then at every temperature of the descending
-    ramp without repeating the top (branch "down"). Results carry ``cycle`` and
+    ramp without repeating the top (branch "down"). Results carry ``cycle`` (1 for
+    the first) and
     ``branch`` along ``tap``; by default each stage is sampled at its end, the
     density the packing reached at that amplitude (Nowak et al. 1998).
 
@@ -201,7 +202,7 @@ class Annealing(_Protocol):
 
     def stages(self) -> tuple[Stage, ...]:
         out = []
-        for cycle in range(self.cycles):
+        for cycle in range(1, self.cycles + 1):  # counted from 1, as taps and DEM cycles are
             ramp = [(t, "up") for t in self.temperatures] + [(t, "down") for t in self.temperatures[-2::-1]]
             for t, branch in ramp:
                 out.append(Stage(t, self.taps_per_temperature, self.steps_per_tap, self.quench,

@@ -14,20 +14,22 @@ from . import _rejection_free_kernels as kernels
 from ._sampling import Sampler, quenched_walker_taps, walker_steps
 from .descent import basin_weights, resting_acceptance
 
-__all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
+__all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_STEPS_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
 
 #: Measured throughput on 2 threads of a 2-core machine (``benchmarks/throughput.py``,
-#: the sampler crossover: 1e4 walkers, 4e4 steps, 2^20 sites): moves per second, and
-#: the fixed cost of a walker-tap that ends with a quench or a sample.
-MOVES_PER_SECOND = 1.2e8
+#: the sampler crossover: 1e4 walkers, 4e4 steps, 2^20 sites, where the wall time is
+#: moves / 1.3e8 + walker-steps / 2.6e9 from T = 0.01 to 1), and the fixed cost of a
+#: walker-tap that ends with a quench.
+MOVES_PER_SECOND = 1.3e8
+WALKER_STEPS_PER_SECOND = 2.6e9
 WALKER_TAPS_PER_SECOND = 1.0e8
 
 
 class RejectionFree(Sampler):
     name = "rejection_free"
-    # log_stay and right_thresh, and the basin weights (built from two descent maps
-    # and two counts of them, 40 bytes per site at their peak)
-    table_bytes_per_site = 16 + 40
+    # log_stay and right_thresh, and the basin weights at their peak (two descent maps
+    # and two counts of them, summed in place)
+    table_bytes_per_site = 16 + 32
     extra_bytes_per_walker = 8  # the pending holding time
 
     def tables(self, ls, walkers):
@@ -46,5 +48,6 @@ class RejectionFree(Sampler):
                         stage.steps_per_tap, stage.quench, ls.energy, inv_scale, *acc)
 
     def seconds(self, scene, ls):
-        moves = resting_acceptance(scene, ls) * walker_steps(scene)
-        return moves / MOVES_PER_SECOND + quenched_walker_taps(scene) / WALKER_TAPS_PER_SECOND
+        steps = walker_steps(scene)
+        return (resting_acceptance(scene, ls) * steps / MOVES_PER_SECOND + steps / WALKER_STEPS_PER_SECOND
+                + quenched_walker_taps(scene) / WALKER_TAPS_PER_SECOND)

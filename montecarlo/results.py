@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-import landscape as _landscape
 from landscape import ENERGY_UNITS
+from _mesocompaction.provenance import provenance
 
 __all__ = ["VARIABLE_ATTRS", "build_dataset", "combine_realizations", "merge_blocks"]
 
@@ -29,7 +29,7 @@ VARIABLE_ATTRS = {
     "tap_w": {"units": "1", "long_name": "earlier (waiting) tap of a two-time observable"},
     "site": {"units": "1", "long_name": "site index"},
     "stage": {"units": "1", "long_name": "protocol stage of the sample"},
-    "cycle": {"units": "1", "long_name": "annealing cycle of the sample"},
+    "cycle": {"units": "1", "long_name": "annealing cycle of the sample (1: the first)"},
     "branch": {"units": "1", "long_name": "annealing branch of the sample (up or down)"},
     "realization": {"units": "1", "long_name": "landscape realization"},
     "v_min": {"units": ENERGY_UNITS, "long_name": "lowest energy of the landscape realization"},
@@ -62,7 +62,8 @@ def merge_blocks(mean_blocks: np.ndarray, m2_blocks: np.ndarray, counts: np.ndar
 
 def build_dataset(scene, landscape, *, engine: str, sample_steps, data: dict,
                   extra_attrs: dict | None = None) -> xr.Dataset:
-    """The result of one run on one ``landscape`` as an ``xarray.Dataset`` (DESIGN.md, Results)."""
+    """The result of one run on one ``landscape`` as an ``xarray.Dataset``: fixed dimension
+    names, units and long names on every variable, provenance in the attrs."""
     taps = np.asarray(scene.sample_taps, dtype=np.int64)
     coords = {
         "tap": ("tap", taps, VARIABLE_ATTRS["tap"]),
@@ -87,16 +88,9 @@ def build_dataset(scene, landscape, *, engine: str, sample_steps, data: dict,
             coords["site"] = ("site", np.arange(landscape.n_sites, dtype=np.int64), VARIABLE_ATTRS["site"])
         if "tap_w" in dims and "tap_w" not in coords:
             coords["tap_w"] = ("tap_w", taps, VARIABLE_ATTRS["tap_w"])
-    attrs = {
-        "title": "Monte Carlo compaction run",
-        "software": "mesocompaction",
-        "version": _landscape.__version__,
-        "engine": engine,
-        "seed_entropy": scene.to_dict()["seed_entropy"],
-        "landscape_v_min": landscape.v_min,
-        "landscape_v_mean": landscape.v_mean,
-        "scene": scene.to_json(),
-    }
+    attrs = provenance("Monte Carlo compaction run", "montecarlo.run", engine=engine,
+                       seed_entropy=scene.to_dict()["seed_entropy"], landscape_v_min=landscape.v_min,
+                       landscape_v_mean=landscape.v_mean, scene=scene.to_json())
     attrs.update(extra_attrs or {})
     return xr.Dataset(variables, coords=coords, attrs=attrs)
 

@@ -27,7 +27,7 @@ from _mesocompaction.seeding import as_seed_sequence, child_key
 
 from . import _rg_kernels as kernels
 from ._engine import (POSITION_OBSERVABLES, Engine, energy_observables, initial_state, keeps_positions,
-                      position_observables, sites_of)
+                      position_memory, position_observables, sites_of)
 from ._random import seed_walkers
 from ._sampling_kernels import descend_walkers
 
@@ -148,18 +148,15 @@ class RG(Engine):
         return (ls.n_sites + scene.walkers * len(scene.sample_taps)) / SITES_PER_SECOND
 
     def memory(self, scene) -> int:
-        """The decimation (about 22 words per extremum, at most one per two sites on a
-        random landscape, plus the sweep's buffers of a word per site), the union-find
-        of the valley bottoms (two words per site), the walkers and their bottoms."""
+        """Counted allocation by allocation: the decimation (35 bytes per site between
+        walls, where one pass suffices; 61 on a ring, with its heap), the walkers' state and
+        basins, their bottoms at every sample, then the larger of their energies (with a
+        temporary) and what the position observables build."""
         n, w, s = scene.n_sites, scene.walkers, len(scene.sample_taps)
-        total = 8 * (11 * n + 3 * n) + 8 * 2 * n + w * (8 + 8 + 8 + 32) + 2 * 8 * w * s
-        if keeps_positions(scene):
-            total += 2 * 8 * w * s
-        if "two_time" in scene.observables:
-            total += 2 * 8 * s * s + 2 * 8 * w * s
-        if "occupation" in scene.observables:
-            total += 2 * 8 * s * n
-        return total
+        decimation = (61 if scene.landscape.boundary == "periodic" else 35) * n
+        total = decimation + w * (8 + 8 + 8 + 8 + 32) + 8 * w * s
+        energies = 2 * 8 * w * s + (8 * w * s if scene.landscape.boundary == "periodic" else 0)
+        return total + max(energies, position_memory(scene) if keeps_positions(scene) else 0)
 
     def run(self, scene, ls, key, progress: bool, log_t0: float = DEFAULT_LOG_T0):
         stage = scene.protocol.stages()[0]
@@ -174,9 +171,9 @@ class RG(Engine):
         if scene.sample_taps[0] == 0:
             unwrapped[0] = start  # tap 0 is the initial state itself
         periodic = ls.boundary == "periodic"
-        sites = sites_of(unwrapped, ls.n_sites, periodic)
-        scaled = ls.energy[sites] / ls.energy_scale
+        scaled = ls.energy[sites_of(unwrapped, ls.n_sites, periodic)] / ls.energy_scale
         data = energy_observables(scene, ls, scaled.mean(axis=1), scaled.var(axis=1))
+        del scaled  # before the position observables build theirs
         if keeps_positions(scene):
             data.update(position_observables(scene, start, unwrapped, periodic))
         return data, sample_steps, {"rg_log_t0": log_t0}

@@ -18,8 +18,8 @@ def test_schedules_match_hand_written_expectations():
     assert Jump(temperature_before=0.5, temperature_after=2.0, taps_before=4, taps_after=6).stages() == (
         Stage(0.5, 4, 1, False, (("stage", 0),)), Stage(2.0, 6, 1, False, (("stage", 1),)))
     ramp = Annealing(temperatures=[1.0, 2.0, 3.0], taps_per_temperature=5, cycles=2).stages()
-    expected = [(1.0, 0, "up"), (2.0, 0, "up"), (3.0, 0, "up"), (2.0, 0, "down"), (1.0, 0, "down"),
-                (1.0, 1, "up"), (2.0, 1, "up"), (3.0, 1, "up"), (2.0, 1, "down"), (1.0, 1, "down")]
+    expected = [(1.0, 1, "up"), (2.0, 1, "up"), (3.0, 1, "up"), (2.0, 1, "down"), (1.0, 1, "down"),
+                (1.0, 2, "up"), (2.0, 2, "up"), (3.0, 2, "up"), (2.0, 2, "down"), (1.0, 2, "down")]
     assert [(s.temperature, dict(s.labels)["cycle"], dict(s.labels)["branch"]) for s in ramp] == expected
     assert all(s.taps == 5 for s in ramp)
 
@@ -37,7 +37,7 @@ def test_results_carry_stage_labels():
                               protocol=Annealing(temperatures=[0.5, 1.0], taps_per_temperature=10, cycles=2)))
     np.testing.assert_array_equal(ds.tap, [0, 10, 20, 30, 40, 50, 60])
     np.testing.assert_array_equal(ds.temperature, [0.5, 0.5, 1.0, 0.5, 0.5, 1.0, 0.5])
-    np.testing.assert_array_equal(ds.cycle, [0, 0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(ds.cycle, [1, 1, 1, 1, 2, 2, 2])  # counted from 1 (docs/glossary.md)
     np.testing.assert_array_equal(ds.branch, ["up", "up", "up", "down", "up", "up", "down"])
     assert ds.branch.attrs["long_name"] and ds.cycle.attrs["units"] == "1"
 
@@ -72,13 +72,13 @@ def test_annealing_retraces_the_reversible_branch():
     ds = montecarlo.run(Scene(landscape=ls, walkers=walkers, seed=4,
                               protocol=Annealing(temperatures=temperatures, taps_per_temperature=taps, cycles=2)))
     for t in temperatures[:-1]:
-        first = ds.sel(tap=(ds.cycle == 0) & (ds.branch == "down") & (ds.temperature == t))
-        second = ds.sel(tap=(ds.cycle == 1) & (ds.branch == "down") & (ds.temperature == t))
+        first = ds.sel(tap=(ds.cycle == 1) & (ds.branch == "down") & (ds.temperature == t))
+        second = ds.sel(tap=(ds.cycle == 2) & (ds.branch == "down") & (ds.temperature == t))
         # Two independent equilibrium ensembles: SE of the difference sqrt(2 var / walkers).
         se = np.sqrt(2 * first.density_var.item() / walkers)
         assert abs(first.density.item() - second.density.item()) < 5 * se
     # The reversible branch: the steady density falls as the amplitude rises.
-    down = ds.sel(tap=(ds.cycle == 1) & (ds.branch == "down"))
+    down = ds.sel(tap=(ds.cycle == 2) & (ds.branch == "down"))
     assert np.all(np.diff(down.density.values) > 0)  # down the ramp: T falls, density rises
 
 
