@@ -11,8 +11,9 @@ class _Silent:
 
 
 @contextlib.contextmanager
-def progress_bar(total: float, desc: str, enabled: bool, unit: str = "step"):
-    """A tqdm bar (the notebook widget in Jupyter) or a silent stand-in."""
+def progress_bar(total: float, desc: str, enabled: bool, unit: str = "step", initial: float = 0):
+    """A tqdm bar with the elapsed and remaining time (the notebook widget in Jupyter), or a
+    silent stand-in; ``initial`` is the work already done (a resumed run)."""
     if enabled:
         try:
             from tqdm.auto import tqdm
@@ -21,5 +22,6 @@ def progress_bar(total: float, desc: str, enabled: bool, unit: str = "step"):
     if not enabled:
         yield _Silent()
         return
-    with tqdm(total=total, desc=desc, unit=unit, unit_scale=True, leave=False, dynamic_ncols=True) as bar:
+    with tqdm(total=total, initial=initial, desc=desc, unit=unit, unit_scale=True, leave=False,
+              dynamic_ncols=True) as bar:
         yield bar

@@ -8,15 +8,19 @@ unchanged.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import numbers
 
 import numpy as np
 
-__all__ = ["STREAMS", "as_seed_sequence", "seed_entropy", "child_key", "child_seed", "walker_key"]
+__all__ = ["STREAMS", "as_seed_sequence", "seed_entropy", "child_key", "child_seed", "walker_key", "point_seed"]
 
 #: What each child stream of a scene's seed is for: the first word of its spawn-key path.
 #: Realization r builds its landscape from ("landscape", r) and seeds its walkers from
 #: ("walkers", r); the walkers of a scene with one fixed landscape use the seed itself.
+#: A scan point's seed is the scene's seed extended by four words hashed from the point's
+#: values (``point_seed``), so it needs no id here.
 STREAMS = {"landscape": 0, "walkers": 1}
 
 
@@ -72,3 +76,15 @@ def child_key(seq: np.random.SeedSequence, *path: int) -> np.ndarray:
     """
     child = np.random.SeedSequence(seq.entropy, spawn_key=tuple(seq.spawn_key) + tuple(int(p) for p in path))
     return child.generate_state(2, dtype=np.uint64)
+
+
+def point_seed(seq: np.random.SeedSequence, values: dict) -> np.random.SeedSequence:
+    """The seed of a scan point: ``seq`` extended by four 32-bit words hashed from the
+    point's (canonical) values, so adding or reordering points never changes the others.
+
+    >>> len(point_seed(np.random.SeedSequence(1), {"temperature": 1.0}).spawn_key)
+    4
+    """
+    digest = hashlib.sha256(json.dumps(values, sort_keys=True).encode()).digest()
+    words = tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
+    return np.random.SeedSequence(seq.entropy, spawn_key=tuple(seq.spawn_key) + words)

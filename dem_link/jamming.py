@@ -214,7 +214,7 @@ _KWW_BOUNDS = {"rho_inf": (0.3, 1.0), "rho_0": (0.3, 1.0), "tau": (1e-3, 1e4), "
 
 
 def shear_law(eps_d, phi, phi_sj, eps_sj, alpha, eps_0):
-    """phi_J(eps_d) = phi_SJ + (phi - phi_SJ) exp[(eps_SJ^a - eps_d^a) / eps_0^a] (REFERENCE 3)."""
+    """phi_J(eps_d) = phi_SJ + (phi - phi_SJ) exp[(eps_SJ^a - eps_d^a) / eps_0^a] (docs/model.md)."""
     e = np.asarray(eps_d, float)
     return phi_sj + (phi - phi_sj) * np.exp((eps_sj ** alpha - e ** alpha) / eps_0 ** alpha)
 

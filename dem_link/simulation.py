@@ -20,6 +20,7 @@ import numpy as np
 import xarray as xr
 
 from _mesocompaction.checks import check_integer, check_real
+from _mesocompaction.progress import progress_bar
 from _mesocompaction.provenance import provenance
 
 from . import _kernels
@@ -29,10 +30,6 @@ from .protocols import STAGES, Stage, protocol_from_dict
 
 log = logging.getLogger(__name__)
 
-try:  # optional progress bar
-    from tqdm.auto import tqdm as _tqdm
-except ImportError:  # pragma: no cover - exercised only without tqdm
-    _tqdm = None
 
 #: Default Verlet skin, as a fraction of r_min (0.5: measured fastest trade-off
 #: between list length and rebuilds for the dense seed material, N = 2197).
@@ -398,15 +395,11 @@ class _Runner:
         every = self.config["sample_every"]
         if not self.samples["step"]:
             self.record(self.stages[0])
-        bar = None
-        if progress and _tqdm is not None:
-            bar = _tqdm(total=self.total_steps(), initial=self.done_steps(), unit="step",
-                        desc="dem", leave=False)
         budget = math.inf if max_steps is None else max_steps
         last_ckpt = _time.monotonic()
         last_good = (sim.get_state(), self.stage_index, self.stage_done,
                      {k: len(v) for k, v in self.samples.items()})
-        try:
+        with progress_bar(self.total_steps(), "dem", progress, initial=self.done_steps()) as bar:
             while self.stage_index < len(self.stages) and budget > 0:
                 stage = self.stages[self.stage_index]
                 to_sample = every - (self.stage_done % every)
@@ -426,8 +419,7 @@ class _Runner:
                                       self.trace()) from None
                 self.stage_done += n
                 budget -= n
-                if bar is not None:
-                    bar.update(n)
+                bar.update(n)
                 at_end = self.stage_done == stage.n_steps
                 if self.stage_done % every == 0 or at_end:
                     self.record(stage)
@@ -440,9 +432,6 @@ class _Runner:
                         and _time.monotonic() - last_ckpt > checkpoint_every_s):
                     self.save(checkpoint)
                     last_ckpt = _time.monotonic()
-        finally:
-            if bar is not None:
-                bar.close()
         complete = self.stage_index >= len(self.stages)
         if checkpoint is not None:
             self.save(checkpoint)
@@ -525,7 +514,7 @@ def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: in
     skin : float or None
         Verlet skin [m], default 0.5 r_min.
     progress : bool
-        Show a tqdm bar (silently none without tqdm).
+        Show a progress bar with the time remaining (tqdm; silently none without it).
     checkpoint : path or None
         Write the full run state there (``.npz``) every ``checkpoint_every_s``
         seconds of wall time and at the end; :func:`resume` continues it.

@@ -104,7 +104,7 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     ----------
     scene : Scene
     engine : str
-        "auto" or one of ``ENGINES``, which all obey the chain of ``DESIGN.md``:
+        "auto" or one of ``ENGINES``, which all obey the chain of ``docs/model.md``:
 
         - "metropolis" samples the chain step by step;
         - "rejection_free" samples the same chain exactly by drawing, at each

@@ -1,7 +1,7 @@
 """Engine "exact": the master equation of the chain, solved without sampling.
 
 The walkers' site distribution ``p_t`` obeys ``p_{t+1} = p_t P`` with P the one-step
-Metropolis matrix of ``DESIGN.md`` (tridiagonal, plus two corners on a ring). The engine
+Metropolis matrix of ``docs/model.md`` (tridiagonal, plus two corners on a ring). The engine
 returns the ensemble observables of ``p_t`` (mean and variance of the energy and the
 density, and the expected occupation) with no sampling noise.
 

@@ -1,4 +1,5 @@
-"""Fits of compaction curves to the laws of REFERENCE.md section 2.
+"""Fits of compaction curves to the laws of the granular-compaction literature
+(``docs/model.md``).
 
 Three laws share one engine, :func:`fit_law`, built on ``scipy.optimize.curve_fit``:
 

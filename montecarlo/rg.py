@@ -10,8 +10,8 @@ costs a union-find lookup, so compaction curves reach astronomically many taps.
 It is asymptotic: exact as Gamma >> step, T (for Gamma of a few step sizes the
 thermal packet still spreads over several minima). ``t0`` absorbs the
 microscopic time scale; ``DEFAULT_LOG_T0 = 4.0`` (t0 = e^4 ≈ 55 steps) is the
-shift with which Metropolis at T = step = 1 matches the RG best (REFERENCE.md
-section 1, measured); give ``t0`` for other temperatures and step sizes.
+shift with which Metropolis at T = step = 1 matches the RG best (``docs/model.md``,
+measured); give ``t0`` for other temperatures and step sizes.
 Landscapes with equal neighbouring energies are refused (their extrema are
 not defined).
 """
@@ -32,13 +32,15 @@ from ._random import seed_walkers
 from ._sampling_kernels import descend_walkers
 
 __all__ = ["RG", "Decimation", "decimate", "descend_sites", "valley_bottoms", "extrema_at", "DEFAULT_LOG_T0",
-           "scale", "SITES_PER_SECOND"]
+           "scale", "SITES_PER_SECOND", "WALKER_SAMPLES_PER_SECOND"]
 
 #: ln t0 of Gamma = T ln(t / t0): Metropolis at T = step = 1 matches the RG with Gamma = T ln t - 4.0.
 DEFAULT_LOG_T0 = 4.0
-#: Measured on a 2-core machine (``benchmarks/time_vs_error.py``: 1e7 sites and 1e4
-#: walkers at 50 samples in 1.2 s): sites decimated, or walker-samples looked up, per second.
+#: Measured on a 2-core machine: sites decimated per second (``benchmarks/time_vs_error.py``:
+#: 1e7 sites, 1e4 walkers at 50 samples in 1.2 s) and walker-samples looked up per second
+#: (2^16 sites, 1e5 walkers at 20 samples).
 SITES_PER_SECOND = 1e7
+WALKER_SAMPLES_PER_SECOND = 3e7
 
 
 @dataclass(frozen=True)
@@ -145,7 +147,7 @@ class RG(Engine):
         return super().refusal(scene)
 
     def seconds(self, scene, ls):
-        return (ls.n_sites + scene.walkers * len(scene.sample_taps)) / SITES_PER_SECOND
+        return ls.n_sites / SITES_PER_SECOND + scene.walkers * len(scene.sample_taps) / WALKER_SAMPLES_PER_SECOND
 
     def memory(self, scene) -> int:
         """Counted allocation by allocation: the decimation (35 bytes per site between

@@ -32,6 +32,7 @@ import xarray as xr
 from landscape import __version__
 from _mesocompaction.checks import check_integer, check_real
 from _mesocompaction.progress import progress_bar
+from _mesocompaction.seeding import point_seed
 
 from .engines import ENGINE_CHOICES, run
 
@@ -75,20 +76,11 @@ SCAN_FIELDS = {
 _SCENE_FIELDS = ("walkers",)
 
 
-def _point_seed(seed: np.random.SeedSequence, point: dict) -> np.random.SeedSequence:
-    """The point's seed derives from the scene seed and the point's *values* (canonical,
-    so that 1 and 1.0 hash alike), so adding or reordering grid points never changes
-    the others."""
-    digest = hashlib.sha256(json.dumps(point, sort_keys=True).encode()).digest()
-    words = tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
-    return np.random.SeedSequence(seed.entropy, spawn_key=tuple(seed.spawn_key) + words)
-
-
 def _point_scene(scene, point: dict):
     protocol_changes = {k: v for k, v in point.items() if k not in _SCENE_FIELDS}
     protocol = scene.protocol.replace(**protocol_changes) if protocol_changes else scene.protocol
     scene_changes = {k: v for k, v in point.items() if k in _SCENE_FIELDS}
-    return scene.replace(protocol=protocol, seed=_point_seed(scene.seed, point), **scene_changes)
+    return scene.replace(protocol=protocol, seed=point_seed(scene.seed, point), **scene_changes)
 
 
 def _compute_point(scene, point: dict, engine: str) -> xr.Dataset:

@@ -1,7 +1,7 @@
 """Generate the synthetic, experiment-like compaction data shipped in ``montecarlo/datasets/``.
 
 SYNTHETIC: every value comes from a closed-form law plus seeded Gaussian
-noise, over the experimental ranges of REFERENCE.md section 2 (tap amplitude
+noise, over the experimental ranges of docs/model.md (tap amplitude
 Gamma 1.4 to 6.8, up to 1e5 taps, packing fraction 0.58 to 0.64). Nothing here
 is a measurement; the parameter rules are chosen to look like the experiments,
 not fitted to them.

@@ -29,7 +29,7 @@ def test_labelled_synthetic_and_in_range(name):
     assert json.loads(ds.attrs["generating_parameters"])
     assert ds.attrs["generating_law"] and "Gaussian" in ds.attrs["noise_model"]
     assert isinstance(ds.attrs["seed"], (int, np.integer))
-    # REFERENCE.md 2: Gamma about 1.4 to 6.8, densities about 0.58 to 0.64;
+    # docs/model.md: Gamma about 1.4 to 6.8, densities about 0.58 to 0.64;
     # the noise (sd 0.001) may carry a value up to ~0.004 past that.
     amplitude = ds["tap_amplitude"]
     assert amplitude.min() == pytest.approx(1.4) and amplitude.max() == pytest.approx(6.8)

@@ -105,16 +105,19 @@ def test_a_short_run_neither_warns_nor_is_refused():
 def test_time_estimates_are_within_a_factor_of_five(engine):
     # Basis: the rates are medians measured on a quiet 2-core machine; a shared machine
     # and a small run's fixed costs move a run's wall time by a factor of about 2 either
-    # way. The run is large enough (about 0.5 s) that compilation is done beforehand.
+    # way. Every kernel the run uses is compiled beforehand (the same scene, shorter), and
+    # the faster of two runs is timed.
     import time
 
     ls = landscape.sinai(2**16, seed=3)
     taps = {"metropolis": 2000, "rejection_free": 400, "exact": 10**6, "rg": 10**6}[engine]
     scene = Scene(landscape=ls, walkers=100_000 if engine != "exact" else 1, seed=1, samples=20,
                   protocol=Tapping(temperature=0.5 if engine == "rejection_free" else 1.0, taps=taps))
-    montecarlo.run(scene.replace(protocol=Tapping(temperature=1.0, taps=30), samples=3), engine=engine)
-    start = time.perf_counter()
-    montecarlo.run(scene, engine=engine, progress=False)
-    wall = time.perf_counter() - start
+    montecarlo.run(scene.replace(walkers=100, protocol=scene.protocol.replace(taps=100), samples=3), engine=engine)
+    walls = []
+    for _ in range(2):
+        start = time.perf_counter()
+        montecarlo.run(scene, engine=engine, progress=False)
+        walls.append(time.perf_counter() - start)
     estimate = estimate_seconds(scene, engine)
-    assert 0.2 < estimate / wall < 5.0, f"estimated {estimate:.3g} s, took {wall:.3g} s"
+    assert 0.2 < estimate / min(walls) < 5.0, f"estimated {estimate:.3g} s, took {min(walls):.3g} s"

@@ -8,13 +8,13 @@ import xarray as xr
 
 from montecarlo import fit
 
-# The laws as REFERENCE.md section 2 writes them, independent of montecarlo.fit.
+# The laws as docs/model.md writes them, independent of montecarlo.fit.
 LAWS = {
     "knight": lambda t, rho_f, delta, b, tau: rho_f - delta / (1 + b * np.log(1 + t / tau)),
     "kww": lambda n, rho_inf, rho_0, tau, beta: rho_inf - (rho_inf - rho_0) * np.exp(-((n / tau) ** beta)),
     "loglinear": lambda t, a, b: a + b * np.log(t),
 }
-# Experiment-like values (REFERENCE.md 2: densities 0.58 to 0.64, up to 1e5 taps).
+# Experiment-like values (docs/model.md: densities 0.58 to 0.64, up to 1e5 taps).
 TRUE = {
     "knight": (0.635, 0.05, 0.6, 8.0),
     "kww": (0.63, 0.585, 300.0, 0.55),

@@ -1,4 +1,4 @@
-"""Long physics validations against REFERENCE.md section 1 (marked slow: run with -m slow).
+"""Long physics validations against docs/model.md (marked slow: run with -m slow).
 
 Measured with these exact settings on the 2-core machine (README, "Validations"):
 slope ratio 0.962; Kesten ratios for t >= 1e5 within 0.98..1.02 with t0 fitted on the
@@ -45,7 +45,7 @@ def test_log_linear_compaction_slope(long_run):
     result = fit.loglinear(late)  # nu = a + b ln t; t0 only shifts a
     slope = float(result.value.sel(parameter="b"))
     predicted = (4 / 3) * 1.0 / (ls.v_mean - ls.v_min)
-    # REFERENCE: Metropolis at T = s = 1 approaches 4/3 from below (about 7 % low up to 1e7);
+    # docs/model.md: Metropolis at T = s = 1 approaches 4/3 from below (about 7 % low up to 1e7);
     # the issue's tolerance is 10 %.
     assert abs(slope / predicted - 1) < 0.10
 

@@ -1,5 +1,5 @@
 """The RG engine: the decimation against a brute-force twin, the fixed-point laws of
-REFERENCE.md section 1, and the Metropolis walkers it predicts."""
+docs/model.md, and the Metropolis walkers it predicts."""
 
 import numpy as np
 import pytest
@@ -12,7 +12,7 @@ from montecarlo import Scene, Tapping, rg
 import naive
 
 # Gaussian lattice: the continuum laws hold at Gamma_eff = Gamma + 2 * 0.5826 * step
-# (REFERENCE.md 1; 0.5826 = -zeta(1/2) / sqrt(2 pi)).
+# (docs/model.md; 0.5826 = -zeta(1/2) / sqrt(2 pi)).
 LATTICE_SHIFT = 2 * 0.5826
 
 
@@ -64,7 +64,7 @@ def test_mean_depth_reached(big, gamma):
     ls, d, starts, basins = big
     bottoms = rg.valley_bottoms(d, basins, [gamma])[0]
     depth = ls.energy[starts] - ls.energy[bottoms]
-    predicted = 4 / 3 * gamma + 0.98  # REFERENCE: lattice mean W = (4/3) Gamma + 0.98 step
+    predicted = 4 / 3 * gamma + 0.98  # lattice mean (measured) W = (4/3) Gamma + 0.98 step
     assert abs(depth.mean() / predicted - 1) < 0.03
 
 

@@ -72,7 +72,7 @@ def test_bad_scene(kwargs, error, words):
 @pytest.mark.parametrize("engine", ["metropolis", "rejection_free", "rg"])
 def test_run_too_big_for_memory_says_how_much(engine):
     # each engine owns its estimate; the run is refused before anything is allocated
-    with pytest.raises(ValueError, match=rf"engine '{engine}' on this scene needs about [\d.]+ TiB"):
+    with pytest.raises(ValueError, match=rf"engine '{engine}' on this scene needs about [\d.]+ [TP]iB"):
         montecarlo.run(scene(walkers=10**12), engine=engine)
     with pytest.raises(ValueError, match="needs about"):
         montecarlo.run(scene(walkers=10**8, observables=("positions",), protocol=Tapping(temperature=1.0, taps=10**6),

@@ -1,4 +1,4 @@
-"""Two-sphere collision against the analytic linear spring-dashpot (REFERENCE.md 3)."""
+"""Two-sphere collision against the analytic linear spring-dashpot (docs/model.md)."""
 
 import math
 
@@ -46,7 +46,7 @@ def test_contact_time_and_restitution(which):
     mat = Material(gamma_b=0.0)
     r = mat.r_min if which == "smallest" else mat.mean_radius
     tc, e = collide(mat, r, r, v0=0.5)
-    # analytic values, computed here from REFERENCE.md 3 (not by the code under test)
+    # analytic values, computed here from docs/model.md (not by the code under test)
     m = mat.density * 4 / 3 * math.pi * r ** 3
     m_red = m / 2
     eta = mat.gamma_n / (2 * m_red)
@@ -64,7 +64,7 @@ def test_unequal_spheres_and_reference_numbers():
     tc, e = collide(mat, mat.r_min, mat.r_max, v0=0.3)
     assert tc == pytest.approx(mat.contact_time(mat.r_min, mat.r_max), rel=1e-3)
     assert e == pytest.approx(mat.restitution(mat.r_min, mat.r_max), rel=1e-3)
-    # REFERENCE.md 3 quotes two significant digits for the seed's material
+    # docs/model.md quotes two significant digits for the seed's material
     assert mat.contact_time(mat.r_min, mat.r_min) == pytest.approx(1.0e-7, rel=0.05)
     assert mat.restitution(mat.r_min, mat.r_min) == pytest.approx(0.91, abs=0.005)
     assert mat.contact_time(1e-3, 1e-3) == pytest.approx(2.9e-7, rel=0.02)

@@ -23,7 +23,7 @@ def histories():
 @pytest.mark.slow
 def test_phi_j_range_and_coordination(histories):
     hist, _ = histories
-    # REFERENCE.md 3 [measured]: phi_J ~ 0.66 for w = 3; the shipped reference (N = 1000,
+    # docs/model.md: phi_J ~ 0.66 for w = 3; the shipped reference (N = 1000,
     # unloading at 300 1/s) has 0.661-0.667. Allowed 0.655-0.672 for the scatter of
     # N = 400 (~0.002), the other amplitudes and rate (measured here 0.658-0.669).
     # Equal spheres jam near 0.64 (O'Hern 2003: 0.639), outside the range.
@@ -71,7 +71,7 @@ def test_pressure_slope_from_the_contact_law(histories):
 @pytest.mark.slow
 def test_higher_amplitude_gives_higher_phi_j(histories):
     hist, _ = histories
-    # REFERENCE.md 3 [seed]: higher over-compression amplitude gives a higher phi_J;
+    # docs/model.md: higher over-compression amplitude gives a higher phi_J;
     # compared cycle by cycle (measured difference ~0.005, N=400 scatter ~0.002)
     hi = hist["phi_J"].sel(phi_max=0.85)
     lo = hist["phi_J"].sel(phi_max=0.68)
@@ -95,7 +95,7 @@ def test_shear_jamming(sheared):
     from dem_link import fit_shear_law
     phi_j0, ser = sheared
     eps = ser["eps_sj"].values
-    # REFERENCE.md 3 [seed]: shear jams an unjammed packing (phi < phi_J) at a finite
+    # docs/model.md: shear jams an unjammed packing (phi < phi_J) at a finite
     # strain, the sooner the closer phi is to phi_J (measured 0.145 ... 0.021)
     assert np.all(np.isfinite(eps)) and np.all(eps > 0) and np.all(eps < 0.4)
     assert np.all(np.diff(eps) < 0)
