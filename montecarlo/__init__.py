@@ -16,13 +16,13 @@
 from landscape import __version__
 
 from . import datasets, fit, plotting
-from .engines import ENGINES, run
+from .engines import ENGINES, Plan, plan, run
 from .protocols import PROTOCOLS, Annealing, Jump, Schedule, Stage, Tapping
 from .scans import SCAN_FIELDS, scan
 from .scene import OBSERVABLES, Scene
 from .schedules import DEFAULT_SAMPLES, log_spaced_taps
 
 __all__ = [
-    "Scene", "Tapping", "Annealing", "Jump", "Schedule", "Stage", "run", "scan", "plotting", "fit", "datasets", "ENGINES", "SCAN_FIELDS", "OBSERVABLES", "PROTOCOLS",
+    "Scene", "Tapping", "Annealing", "Jump", "Schedule", "Stage", "run", "plan", "Plan", "scan", "plotting", "fit", "datasets", "ENGINES", "SCAN_FIELDS", "OBSERVABLES", "PROTOCOLS",
     "DEFAULT_SAMPLES", "log_spaced_taps", "__version__",
 ]

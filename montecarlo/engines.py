@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -27,7 +28,7 @@ from .results import build_dataset, combine_realizations
 from .rg import DEFAULT_LOG_T0, RG
 from .scene import Scene
 
-__all__ = ["run", "ENGINES", "ENGINE_CHOICES", "choose_engine", "estimate_seconds", "resting_acceptance",
+__all__ = ["run", "plan", "Plan", "ENGINES", "ENGINE_CHOICES", "choose_engine", "estimate_seconds", "resting_acceptance",
            "EXACT_BUDGET", "REJECTION_FREE_BELOW", "WARN_SECONDS"]
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,62 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 3600:.3g} h"
 
 
+class Plan(NamedTuple):
+    """What ``run`` will do with a scene, decided before any work (see ``plan``)."""
+
+    engine: str            #: the engine that runs (what "auto" chose)
+    reason: str | None     #: why "auto" chose it; None when the engine was named
+    seconds: float         #: estimated wall time [s] on 2 threads (``estimate_seconds``)
+    memory: int            #: estimated peak memory [bytes] per landscape (the engine's ``memory``)
+    options: dict          #: the engine's options (``log_t0`` for "rg")
+    landscape: Landscape   #: the scene's landscape, or its recipe's first realization
+
+
+def plan(scene: Scene, *, engine: str = "metropolis", log_t0: float | None = None,
+         max_seconds: float | None = None) -> Plan:
+    """Check a run of ``scene`` with ``engine`` and return its ``Plan``, or raise before
+    any work: a ``ValueError`` names an engine that cannot run the scene and why, a run
+    beyond the memory available, or one estimated beyond ``max_seconds`` [s] (with the
+    fastest engine for the scene). ``run`` calls it first; ``scan`` calls it for every
+    point before the first starts.
+
+    >>> import landscape, montecarlo
+    >>> scene = montecarlo.Scene(landscape=landscape.sinai(1000, seed=1), walkers=1000,
+    ...                          protocol=montecarlo.Tapping(temperature=1.0, taps=100), seed=3)
+    >>> p = montecarlo.plan(scene, engine="auto")
+    >>> p.engine, p.seconds < 1
+    ('exact', True)
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a montecarlo.Scene, got {type(scene).__name__}")
+    check_choice("engine", engine, ENGINE_CHOICES)
+    if max_seconds is not None:
+        max_seconds = check_real("max_seconds", max_seconds, positive=True)
+    options = {}
+    if engine == "rg":
+        options["log_t0"] = DEFAULT_LOG_T0 if log_t0 is None else check_real("log_t0", log_t0)
+    elif log_t0 is not None:
+        raise ValueError(f"log_t0 is an option of engine 'rg' only, not of {engine!r}")
+    first = _first_landscape(scene)
+    reason = None
+    if engine == "auto":
+        engine, reason = choose_engine(scene, first)
+        log.info("engine 'auto' chose %r: %s", engine, reason)
+    chosen = ENGINES[engine]
+    refusal = chosen.refusal(scene)
+    if refusal is not None:
+        raise ValueError(refusal)
+    memory = chosen.memory(scene)
+    check_memory(f"engine {engine!r} on this scene", memory)
+    seconds = estimate_seconds(scene, engine, first)
+    if max_seconds is not None and seconds > max_seconds:
+        best, best_seconds = _fastest(scene, first)
+        raise ValueError(f"engine {engine!r} would take about {_duration(seconds)} on this scene, beyond "
+                         f"max_seconds={max_seconds:g}; the fastest engine for it, {best!r}, about "
+                         f"{_duration(best_seconds)}")
+    return Plan(engine, reason, seconds, memory, options, first)
+
+
 def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = None,
         log_t0: float | None = None, max_seconds: float | None = None) -> xr.Dataset:
     """Run ``scene`` with ``engine`` and return the observables as an ``xarray.Dataset``.
@@ -162,40 +219,16 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     >>> montecarlo.run(scene, engine="auto").attrs["engine"]
     'exact'
     """
-    if not isinstance(scene, Scene):
-        raise TypeError(f"scene must be a montecarlo.Scene, got {type(scene).__name__}")
-    check_choice("engine", engine, ENGINE_CHOICES)
-    if max_seconds is not None:
-        max_seconds = check_real("max_seconds", max_seconds, positive=True)
-    options = {}
-    if engine == "rg":
-        options["log_t0"] = DEFAULT_LOG_T0 if log_t0 is None else check_real("log_t0", log_t0)
-    elif log_t0 is not None:
-        raise ValueError(f"log_t0 is an option of engine 'rg' only, not of {engine!r}")
-    first = _first_landscape(scene)
-    reason = None
-    if engine == "auto":
-        engine, reason = choose_engine(scene, first)
-        log.info("engine 'auto' chose %r: %s", engine, reason)
-    chosen = ENGINES[engine]
-    refusal = chosen.refusal(scene)
-    if refusal is not None:
-        raise ValueError(refusal)
-    check_memory(f"engine {engine!r} on this scene", chosen.memory(scene))
-    seconds = estimate_seconds(scene, engine, first)
-    if max_seconds is not None and seconds > max_seconds:
-        best, best_seconds = _fastest(scene, first)
-        raise ValueError(f"engine {engine!r} would take about {_duration(seconds)} on this scene, beyond "
-                         f"max_seconds={max_seconds:g}; the fastest engine for it, {best!r}, about "
-                         f"{_duration(best_seconds)}")
-    if seconds > WARN_SECONDS:
+    chosen = plan(scene, engine=engine, log_t0=log_t0, max_seconds=max_seconds)
+    engine, first, options = chosen.engine, chosen.landscape, chosen.options
+    if chosen.seconds > WARN_SECONDS:
         best, best_seconds = _fastest(scene, first)
         advice = ("the fastest engine for it" if best == engine
                   else f"the fastest engine for it is {best!r}, about {_duration(best_seconds)}")
-        warnings.warn(f"engine {engine!r} will take about {_duration(seconds)} on this scene ({advice}); "
+        warnings.warn(f"engine {engine!r} will take about {_duration(chosen.seconds)} on this scene ({advice}); "
                       "pass max_seconds= to refuse such runs", RuntimeWarning, stacklevel=2)
     if progress is None:
-        progress = seconds >= 1.0
+        progress = chosen.seconds >= 1.0
     log.debug("running %s with engine %s", scene, engine)
     if isinstance(scene.landscape, Landscape):
         ds = _run_on(scene, first, walker_key(scene.seed), engine, bool(progress), options)
@@ -208,8 +241,8 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
                 datasets.append(_run_on(scene, ls, walker_key(scene.seed, r), engine, bool(progress), options))
                 bar.update()
         ds = combine_realizations(datasets)
-    if reason is not None:
-        ds.attrs.update(engine_requested="auto", engine_reason=reason)
+    if chosen.reason is not None:
+        ds.attrs.update(engine_requested="auto", engine_reason=chosen.reason)
     return ds
 
 

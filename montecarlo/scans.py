@@ -34,7 +34,7 @@ from _mesocompaction.checks import check_integer, check_real
 from _mesocompaction.progress import progress_bar
 from _mesocompaction.seeding import point_seed
 
-from .engines import ENGINE_CHOICES, run
+from .engines import ENGINE_CHOICES, plan, run
 
 __all__ = ["scan", "SCAN_FIELDS", "ScanField"]
 
@@ -281,8 +281,8 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     names = list(grid)
     values = list(grid.values())
     points = [dict(zip(names, combo)) for combo in itertools.product(*values)]
-    for point in points:  # every point's scene is validated before any work starts
-        _point_scene(scene, point)
+    for point in points:  # every point is checked (scene, engine, memory) before any work starts
+        plan(_point_scene(scene, point), engine=engine)
     cores = os.cpu_count() or 1
     if workers is None:
         workers = min(cores, len(points))

@@ -209,3 +209,13 @@ def test_points_whose_coordinates_differ_are_not_combined():
     shifted = ds.assign_coords(tap=ds.tap.values + 1)
     with pytest.raises(ValueError, match="tap"):
         scans._combine(SCENE, ["temperature"], [[1.0, 2.0]], [ds, shifted])
+
+
+@pytest.mark.parametrize("engine, grid, words", [
+    ("metropolis", {"walkers": [100, 10**12]}, "engine 'metropolis' on this scene needs about"),
+    ("rg", {"quench": [False, True]}, "engine 'rg' cannot quench"),
+])
+def test_a_point_that_cannot_run_is_refused_before_any_point_starts(monkeypatch, engine, grid, words):
+    monkeypatch.setattr(scans, "_compute_point", lambda *a: pytest.fail("a point started"))
+    with pytest.raises(ValueError, match=words):
+        scan(SCENE, engine=engine, workers=1, **grid)
