@@ -44,7 +44,8 @@ def downhill(energy, x, n, periodic):
     """The neighbours of ``x`` and whether each is strictly lower:
     (left, right, left is lower, right is lower)."""
     v = energy[x]
-    left, right = neighbour(x, 0, n, periodic), neighbour(x, 1, n, periodic)
+    left = x - 1 if x > 0 else neighbour(x, 0, n, periodic)
+    right = x + 1 if x < n - 1 else neighbour(x, 1, n, periodic)
     return left, right, left >= 0 and energy[left] < v, right >= 0 and energy[right] < v
 
 

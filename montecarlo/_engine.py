@@ -21,14 +21,14 @@ class Engine:
         What ``run(engine=...)`` calls it.
     observables : tuple of str
         The observables it can give.
-    exact : bool
-        Whether it obeys the chain exactly (sampling or propagation); "auto" only
-        picks exact engines.
+    asymptotic : bool
+        Whether it solves the chain only in a limit (the RG, at long times) rather
+        than exactly (by sampling or propagation); "auto" never picks one.
     """
 
     name = ""
     observables: tuple[str, ...] = ()
-    exact = True
+    asymptotic = False
 
     def refusal(self, scene) -> str | None:
         """Why this engine cannot run ``scene`` (and which engine can), or None."""

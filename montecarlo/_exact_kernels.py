@@ -33,13 +33,15 @@ def move_probabilities(energy, temperature, periodic, left, right):
 
 @njit(cache=True, inline="always")
 def _step_once(src, dst, left, right, periodic):
-    """``dst = src P``: sums of non-negative terms, so no cancellation."""
+    """``dst = src P``: sums of non-negative terms, so no cancellation. The neighbour
+    rule decides only at the two ends (inside, the neighbours of y are y - 1 and y + 1)."""
     n = src.size
     for y in range(n):
         s = src[y] * ((0.5 - left[y]) + (0.5 - right[y]))
-        y_left, y_right = neighbour(y, 0, n, periodic), neighbour(y, 1, n, periodic)
+        y_left = y - 1 if y > 0 else neighbour(y, 0, n, periodic)
         if y_left >= 0:
             s += src[y_left] * right[y_left]
+        y_right = y + 1 if y < n - 1 else neighbour(y, 1, n, periodic)
         if y_right >= 0:
             s += src[y_right] * left[y_right]
         dst[y] = s

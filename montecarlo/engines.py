@@ -83,7 +83,7 @@ def estimate_seconds(scene: Scene, engine: str, ls: Landscape | None = None) -> 
 
 def _fastest(scene: Scene, ls: Landscape) -> tuple[str, float]:
     """The exact engine that can run ``scene`` in the least estimated time."""
-    able = [e.name for e in ENGINES.values() if e.exact and e.refusal(scene) is None]
+    able = [e.name for e in ENGINES.values() if not e.asymptotic and e.refusal(scene) is None]
     times = {name: estimate_seconds(scene, name, ls) for name in able}
     best = min(times, key=times.get)
     return best, times[best]

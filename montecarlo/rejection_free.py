@@ -14,14 +14,15 @@ from . import _rejection_free_kernels as kernels
 from ._sampling import Sampler, quenched_walker_taps, walker_steps
 from .descent import basin_weights, resting_acceptance
 
-__all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_STEPS_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
+__all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
 
-#: Measured throughput on 2 threads of a 2-core machine (``benchmarks/throughput.py``,
-#: the sampler crossover: 1e4 walkers, 4e4 steps, 2^20 sites, where the wall time is
-#: moves / 1.3e8 + walker-steps / 2.6e9 from T = 0.01 to 1), and the fixed cost of a
-#: walker-tap that ends with a quench.
-MOVES_PER_SECOND = 1.3e8
-WALKER_STEPS_PER_SECOND = 2.6e9
+#: Moves per second on 2 threads of a 2-core machine (``benchmarks/throughput.py``, the
+#: sampler crossover: 1e4 walkers, 4e4 steps, 2^20 sites): from 2e7 at T = 0.01 (every
+#: move draws a holding time) to 1.3e8 at T = 1 (many sites accept every proposal, a
+#: holding time of one step). The middle value keeps estimates within a factor of 3
+#: over that range; the cost does not grow with the steps in which nobody moves.
+MOVES_PER_SECOND = 5e7
+#: The fixed cost of a walker-tap that ends with a quench.
 WALKER_TAPS_PER_SECOND = 1.0e8
 
 
@@ -48,6 +49,5 @@ class RejectionFree(Sampler):
                         stage.steps_per_tap, stage.quench, ls.energy, inv_scale, *acc)
 
     def seconds(self, scene, ls):
-        steps = walker_steps(scene)
-        return (resting_acceptance(scene, ls) * steps / MOVES_PER_SECOND + steps / WALKER_STEPS_PER_SECOND
-                + quenched_walker_taps(scene) / WALKER_TAPS_PER_SECOND)
+        moves = resting_acceptance(scene, ls) * walker_steps(scene)
+        return moves / MOVES_PER_SECOND + quenched_walker_taps(scene) / WALKER_TAPS_PER_SECOND

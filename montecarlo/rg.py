@@ -134,7 +134,7 @@ class RG(Engine):
 
     name = "rg"
     observables = ("energy", "density") + POSITION_OBSERVABLES
-    exact = False
+    asymptotic = True
 
     def refusal(self, scene):
         stages = scene.protocol.stages()

@@ -121,3 +121,11 @@ def test_time_estimates_are_within_a_factor_of_five(engine):
         walls.append(time.perf_counter() - start)
     estimate = estimate_seconds(scene, engine)
     assert 0.2 < estimate / min(walls) < 5.0, f"estimated {estimate:.3g} s, took {min(walls):.3g} s"
+
+
+def test_steps_in_which_nobody_moves_cost_rejection_free_nothing():
+    # two wells exchanging walkers once per ~1e12 steps: 1e12 steps take about a second
+    # (test_stress runs it), and the estimate must not call it hours
+    scene = Scene(landscape=landscape.Landscape(energy=[0.0, 27.0, 0.0]), walkers=20_000, start=0, seed=3,
+                  samples=[0, 1, 10**12], protocol=Tapping(temperature=1.0, taps=10**12))
+    assert estimate_seconds(scene, "rejection_free") < 10
