@@ -81,12 +81,14 @@ def estimate_seconds(scene: Scene, engine: str, ls: Landscape | None = None) -> 
     return ENGINES[engine].seconds(scene, ls) * scene.realizations
 
 
-def _fastest(scene: Scene, ls: Landscape) -> tuple[str, float]:
-    """The exact engine that can run ``scene`` in the least estimated time."""
+def _advice(scene: Scene, ls: Landscape, engine: str) -> str:
+    """Which engine that solves the chain exactly runs ``scene`` fastest, for a message."""
     able = [e.name for e in ENGINES.values() if not e.asymptotic and e.refusal(scene) is None]
     times = {name: estimate_seconds(scene, name, ls) for name in able}
     best = min(times, key=times.get)
-    return best, times[best]
+    if best == engine:
+        return f"no engine is faster: {', '.join(f'{n!r} about {_duration(t)}' for n, t in times.items())}"
+    return f"the fastest engine for it is {best!r}, about {_duration(times[best])}"
 
 
 def _duration(seconds: float) -> str:
@@ -146,10 +148,8 @@ def plan(scene: Scene, *, engine: str = "metropolis", log_t0: float | None = Non
     check_memory(f"engine {engine!r} on this scene", memory)
     seconds = estimate_seconds(scene, engine, first)
     if max_seconds is not None and seconds > max_seconds:
-        best, best_seconds = _fastest(scene, first)
         raise ValueError(f"engine {engine!r} would take about {_duration(seconds)} on this scene, beyond "
-                         f"max_seconds={max_seconds:g}; the fastest engine for it, {best!r}, about "
-                         f"{_duration(best_seconds)}")
+                         f"max_seconds={max_seconds:g}; {_advice(scene, first, engine)}")
     return Plan(engine, reason, seconds, memory, options, first)
 
 
@@ -222,11 +222,9 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
     chosen = plan(scene, engine=engine, log_t0=log_t0, max_seconds=max_seconds)
     engine, first, options = chosen.engine, chosen.landscape, chosen.options
     if chosen.seconds > WARN_SECONDS:
-        best, best_seconds = _fastest(scene, first)
-        advice = ("the fastest engine for it" if best == engine
-                  else f"the fastest engine for it is {best!r}, about {_duration(best_seconds)}")
-        warnings.warn(f"engine {engine!r} will take about {_duration(chosen.seconds)} on this scene ({advice}); "
-                      "pass max_seconds= to refuse such runs", RuntimeWarning, stacklevel=2)
+        warnings.warn(f"engine {engine!r} will take about {_duration(chosen.seconds)} on this scene "
+                      f"({_advice(scene, first, engine)}); pass max_seconds= to refuse such runs",
+                      RuntimeWarning, stacklevel=2)
     if progress is None:
         progress = chosen.seconds >= 1.0
     log.debug("running %s with engine %s", scene, engine)

@@ -18,9 +18,10 @@ __all__ = ["Metropolis", "WALKER_STEPS_PER_SECOND", "QUENCH_STEPS"]
 #: Measured throughput on 2 threads of a 2-core machine (``benchmarks/throughput.py``:
 #: 4.4e8 to 5.0e8 walker-steps/s on a Sinai landscape of 2^20 sites, 1e4 walkers).
 WALKER_STEPS_PER_SECOND = 4.5e8
-#: The cost of one walker's quench in walker-steps (a descent of a few sites, walked one
-#: walker at a time): measured 1e4 walkers x 1e4 quenched taps of one step on 1e4 sites.
-QUENCH_STEPS = 8
+#: The cost of one walker's quench, in walker-steps at that rate (quenched walkers also
+#: go one at a time, not four): measured 1e5 walkers x 300 quenched taps of one step on
+#: 2^16 sites in 0.25 s, about 4 walker-steps per quenched tap in all.
+QUENCH_STEPS = 3
 
 
 class Metropolis(Sampler):

@@ -85,8 +85,8 @@ def test_a_run_of_hours_warns_before_it_starts_with_the_estimate(monkeypatch):
 def test_max_seconds_refuses_before_any_work_and_names_the_fastest_engine(monkeypatch):
     scene = _hours_long_quench()
     monkeypatch.setattr(ENGINES["metropolis"], "run", lambda *a, **k: pytest.fail("the run started"))
-    with pytest.raises(ValueError, match=r"would take about [\d.]+ h .* beyond max_seconds=60; the fastest "
-                                         r"engine for it, '\w+', about"):
+    with pytest.raises(ValueError, match=r"would take about [\d.]+ h .* beyond max_seconds=60; "
+                                         r"(no engine is faster: 'metropolis' about|the fastest engine)"):
         montecarlo.run(scene, engine="metropolis", max_seconds=60)
     with pytest.raises(ValueError, match="max_seconds must be > 0"):
         montecarlo.run(scene, engine="metropolis", max_seconds=0)
