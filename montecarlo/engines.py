@@ -11,7 +11,6 @@ import logging
 import warnings
 from typing import NamedTuple
 
-import numpy as np
 import xarray as xr
 
 from landscape import Landscape

@@ -23,7 +23,6 @@ always reached.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 from _mesocompaction.checks import check_integer, check_real

@@ -11,7 +11,7 @@ import landscape
 import montecarlo
 from landscape import Landscape
 from _mesocompaction.seeding import child_key
-from montecarlo import Scene, Tapping, engines
+from montecarlo import Scene, Tapping
 
 import naive
 
