@@ -3,6 +3,8 @@ and the observables built from energies and positions."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ._random import draw_uniform_sites, seed_walkers
@@ -136,7 +138,12 @@ def energy_observables(scene, ls, mean, var) -> dict:
     if "energy" in scene.observables:
         with np.errstate(over="ignore"):
             data["energy"] = (("tap",), mean * s)
-            data["energy_var"] = (("tap",), var * s * s)
+            energy_var = var * s * s
+        data["energy_var"] = (("tap",), energy_var)
+        if np.isinf(energy_var).any():
+            warnings.warn(f"energy_var exceeds the float range at {int(np.isinf(energy_var).sum())} samples and is "
+                          "inf there (the energies span about 1e154 or more); density_var, in units of the "
+                          "landscape's span, stays finite", RuntimeWarning, stacklevel=4)
     if "density" in scene.observables:
         data["density"] = (("tap",), ls.density(mean * s))
         data["density_var"] = (("tap",), var / ((ls.v_mean - ls.v_min) / s) ** 2)

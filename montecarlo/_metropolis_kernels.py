@@ -42,7 +42,7 @@ def _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites):
 
 @njit(cache=True)
 def _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap,
-                       quench, energy, inv_scale, mean_acc, m2_acc, positions_out):
+                       quench, energy, scale, mean_acc, m2_acc, positions_out):
     """One walker through every segment (the general path: any walker, quench or not)."""
     n_sites = np.uint64(energy.size)
     x, wind = np.uint64(positions[i]), winding[i]
@@ -58,21 +58,21 @@ def _walker(i, b, first, positions, winding, state, thresh, periodic, taps, reco
                 x, wind, s0, s1, s2, s3 = _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites)
         j = record[k]
         if j >= 0:
-            record_sample(x, wind, b, j, i - first + 1, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i)
+            record_sample(x, wind, b, j, i - first + 1, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i)
     positions[i], winding[i] = np.int64(x), wind
     state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
 
 
 @njit(cache=True, parallel=True)
 def advance(
-    positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, inv_scale,
+    positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, scale,
     mean_acc, m2_acc, positions_out,
 ):
     """Advance every walker through ``taps[k]`` taps of ``steps_per_tap`` Metropolis
     steps for each segment k (each tap followed by a zero-temperature descent when
     ``quench``).
 
-    After segment k, if ``record[k] >= 0`` the walker's energy (times ``inv_scale``,
+    After segment k, if ``record[k] >= 0`` the walker's energy (divided by ``scale``,
     a power of two) enters the Welford accumulators ``mean_acc[b, record[k]]`` and
     ``m2_acc[b, record[k]]`` of its block b, in walker order, and its unwrapped
     position is written to ``positions_out[record[k], i]`` when ``positions_out``
@@ -109,10 +109,10 @@ def advance(
                 j = record[k]
                 if j >= 0:
                     n = i - first + 1
-                    record_sample(xa, wa, b, j, n, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i)
-                    record_sample(xb, wb, b, j, n + 1, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 1)
-                    record_sample(xc, wc, b, j, n + 2, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 2)
-                    record_sample(xd, wd, b, j, n + 3, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i + 3)
+                    record_sample(xa, wa, b, j, n, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i)
+                    record_sample(xb, wb, b, j, n + 1, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 1)
+                    record_sample(xc, wc, b, j, n + 2, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 2)
+                    record_sample(xd, wd, b, j, n + 3, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 3)
             positions[i], positions[i + 1] = np.int64(xa), np.int64(xb)
             positions[i + 2], positions[i + 3] = np.int64(xc), np.int64(xd)
             winding[i], winding[i + 1], winding[i + 2], winding[i + 3] = wa, wb, wc, wd
@@ -123,5 +123,5 @@ def advance(
             i += 4
         while i < stop:  # quench, or the last block's remainder: one walker at a time
             _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record,
-                               steps_per_tap, quench, energy, inv_scale, mean_acc, m2_acc, positions_out)
+                               steps_per_tap, quench, energy, scale, mean_acc, m2_acc, positions_out)
             i += 1

@@ -53,7 +53,7 @@ def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, right_thresh, periodic, n_
 @njit(cache=True, parallel=True)
 def advance(
     positions, winding, state, wait, log_stay, right_thresh, periodic, taps, record, steps_per_tap, quench,
-    energy, inv_scale, mean_acc, m2_acc, positions_out,
+    energy, scale, mean_acc, m2_acc, positions_out,
 ):
     """Advance every walker through ``taps[k]`` taps per segment without simulating
     rejected proposals.
@@ -88,7 +88,7 @@ def advance(
                         n_sites)
                 j = record[k]
                 if j >= 0:
-                    record_sample(x, wind, b, j, i - first + 1, energy, n_sites, inv_scale, mean_acc, m2_acc,
+                    record_sample(x, wind, b, j, i - first + 1, energy, n_sites, scale, mean_acc, m2_acc,
                             positions_out, i)
             positions[i], winding[i], wait[i] = np.int64(x), wind, w
             state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3

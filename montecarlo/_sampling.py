@@ -11,13 +11,11 @@ from ._engine import (POSITION_OBSERVABLES, Engine, energy_observables, initial_
                       position_memory, position_observables)
 from ._sampling_kernels import BLOCK
 from .results import merge_blocks
-from .schedules import chunked, segments
+from .schedules import kernel_calls, segments
 
 #: Walker-steps per kernel call: about 0.1 s of work, so progress moves and an
 #: interrupt is answered between calls. Splitting never changes the result.
 CHUNK_WALKER_STEPS = 2 * 10**7
-#: At most this many kernel calls per stage.
-MAX_CALLS = 1000
 
 
 def walker_steps(scene) -> int:
@@ -49,7 +47,8 @@ class Sampler(Engine):
         (a draw), which sizes the kernel calls."""
         raise NotImplementedError
 
-    def advance(self, tables, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
+    def advance(self, tables, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
+        """One kernel call (see ``schedules.kernel_calls``)."""
         raise NotImplementedError
 
     def memory(self, scene) -> int:
@@ -80,13 +79,11 @@ class Sampler(Engine):
             for stage, taps, record in plan:
                 working = self.stage(tables, ls, stage.temperature, periodic)
                 per_call = int(min(CHUNK_WALKER_STEPS / max(working, 1e-9), 2.0**62))
-                # about 0.1 s of work per call, and never more than MAX_CALLS calls per stage
-                max_taps = max(1, per_call // (scene.walkers * stage.steps_per_tap), -(-stage.taps // MAX_CALLS))
-                for n, r in zip(*chunked(taps, record, max_taps)):
+                for n, r, steps_per_tap, quench in kernel_calls(taps, record, stage, scene.walkers, per_call):
                     self.advance(tables, (positions, winding, state), periodic, np.array([n], dtype=np.int64),
-                                 np.array([r], dtype=np.int64), stage, ls, 1.0 / scale,
+                                 np.array([r], dtype=np.int64), steps_per_tap, quench, ls, scale,
                                  (mean_acc, m2_acc, positions_out))
-                    bar.update(n * stage.steps_per_tap * scene.walkers)
+                    bar.update(n * steps_per_tap * scene.walkers)
         counts = np.full(n_blocks, BLOCK)
         counts[-1] = scene.walkers - BLOCK * (n_blocks - 1)
         data = energy_observables(scene, ls, *merge_blocks(mean_acc, m2_acc, counts))

@@ -30,10 +30,10 @@ def quench_walker(x, wind, s0, s1, s2, s3, energy, periodic):
 
 
 @njit(cache=True, inline="always")
-def record_sample(x, wind, b, j, count, energy, n_sites, inv_scale, mean_acc, m2_acc, positions_out, i):
+def record_sample(x, wind, b, j, count, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i):
     """Welford update of block b, sample j with the walker's energy; its unwrapped
     position ``x + wind * n_sites`` when positions are kept."""
-    e = energy[x] * inv_scale
+    e = energy[x] / scale  # exact: a power of two (its inverse may not exist: subnormal scales)
     delta = e - mean_acc[b, j]
     mean_acc[b, j] += delta / count
     m2_acc[b, j] += delta * (e - mean_acc[b, j])

@@ -35,9 +35,8 @@ class Metropolis(Sampler):
         kernels.thresholds(ls.energy, temperature, periodic, thresh)
         return 1.0  # every step costs a draw
 
-    def advance(self, thresh, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
-        kernels.advance(*walkers, thresh, periodic, taps, record, stage.steps_per_tap, stage.quench, ls.energy,
-                        inv_scale, *acc)
+    def advance(self, thresh, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
+        kernels.advance(*walkers, thresh, periodic, taps, record, steps_per_tap, quench, ls.energy, scale, *acc)
 
     def seconds(self, scene, ls):
         return (walker_steps(scene) + QUENCH_STEPS * quenched_walker_taps(scene)) / WALKER_STEPS_PER_SECOND

@@ -42,11 +42,11 @@ class RejectionFree(Sampler):
         wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
         return basins @ -np.expm1(log_stay)  # one draw per move: the acceptance at rest
 
-    def advance(self, tables, walkers, periodic, taps, record, stage, ls, inv_scale, acc):
+    def advance(self, tables, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
         log_stay, right_thresh, wait, _ = tables
         positions, winding, state = walkers
         kernels.advance(positions, winding, state, wait, log_stay, right_thresh, periodic, taps, record,
-                        stage.steps_per_tap, stage.quench, ls.energy, inv_scale, *acc)
+                        steps_per_tap, quench, ls.energy, scale, *acc)
 
     def seconds(self, scene, ls):
         moves = resting_acceptance(scene, ls) * walker_steps(scene)

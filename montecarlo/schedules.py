@@ -12,7 +12,7 @@ import numpy as np
 
 from _mesocompaction.checks import check_integer
 
-__all__ = ["DEFAULT_SAMPLES", "log_spaced_taps", "sample_taps", "segments", "chunked", "stage_ends"]
+__all__ = ["DEFAULT_SAMPLES", "log_spaced_taps", "sample_taps", "segments", "kernel_calls", "stage_ends"]
 
 #: Number of log-spaced sample taps when a scene gives no ``samples``.
 DEFAULT_SAMPLES = 50
@@ -96,14 +96,41 @@ def segments(scene):
     return plan, sample_steps
 
 
-def chunked(taps, record, max_taps):
-    """Split long segments into pieces of at most ``max_taps`` (recording only at the end)."""
-    out_taps, out_record = [], []
+def kernel_calls(taps, record, stage, walkers: int, per_call: int):
+    """One stage's segments cut into kernel calls of at most ``per_call`` walker-steps
+    (at least one step), so every call is short whatever the stage's length: yields
+    ``(taps, record, steps_per_tap, quench)``, recording only at a segment's end.
+
+    Without a quench a tap is nothing but steps, so segments are cut at any step (as
+    taps of one step); with a quench whole taps go together, and a tap longer than a
+    call runs its steps in pieces with the quench after the last. Each walker's draws
+    come in the same order however the calls are cut, so results never change.
+
+    >>> from montecarlo import Stage
+    >>> list(kernel_calls([5], [0], Stage(1.0, 5, 4, quench=True), walkers=10, per_call=100))
+    [(2, -1, 4, True), (2, -1, 4, True), (1, 0, 4, True)]
+    """
+    max_steps = max(1, per_call // walkers)
+    spt = stage.steps_per_tap
     for n, r in zip(taps, record):
-        while n > max_taps:
-            out_taps.append(max_taps)
-            out_record.append(-1)
-            n -= max_taps
-        out_taps.append(n)
-        out_record.append(r)
-    return out_taps, out_record
+        if n == 0:
+            yield 0, r, spt, stage.quench
+        elif not stage.quench:
+            steps = n * spt
+            while steps > max_steps:
+                yield max_steps, -1, 1, False
+                steps -= max_steps
+            yield steps, r, 1, False
+        elif spt <= max_steps:
+            per = max_steps // spt
+            while n > per:
+                yield per, -1, spt, True
+                n -= per
+            yield n, r, spt, True
+        else:
+            for k in range(n):
+                left = spt
+                while left > max_steps:
+                    yield max_steps, -1, 1, False
+                    left -= max_steps
+                yield 1, r if k == n - 1 else -1, left, True

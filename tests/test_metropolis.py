@@ -136,10 +136,47 @@ def test_same_result_with_one_and_two_threads(engine):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-def test_same_result_however_chunked(monkeypatch, engine):
-    whole = _small_run(engine=engine)
-    monkeypatch.setattr(montecarlo._sampling, "CHUNK_WALKER_STEPS", 1)  # one step per kernel call
-    xr.testing.assert_identical(whole, _small_run(engine=engine))
+@pytest.mark.parametrize("steps_per_tap, quench", [(1, False), (7, False), (7, True)])
+def test_same_result_however_chunked(monkeypatch, engine, steps_per_tap, quench):
+    def small(**kw):
+        scene = _scene(landscape.sinai(500, seed=1), walkers=1000, taps=300, seed=5, steps_per_tap=steps_per_tap,
+                       observables=("density", "energy", "positions"), **kw)
+        if quench:
+            scene = scene.replace(protocol=scene.protocol.replace(quench=True))
+        return montecarlo.run(scene, engine=engine)
+
+    whole = small()
+    # one step of the walkers per kernel call: a quenched tap runs its steps in pieces
+    monkeypatch.setattr(montecarlo._sampling, "CHUNK_WALKER_STEPS", 1)
+    xr.testing.assert_identical(whole, small())
+
+
+@pytest.mark.filterwarnings("ignore:engine .* will take about")  # it would: ages
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("quench", [False, True])
+def test_a_tap_of_1e15_steps_answers_an_interrupt_within_a_second(monkeypatch, engine, quench):
+    # kernel calls are bounded in time whatever the stage (about 0.1 s each): the
+    # interrupt raised at the third call arrives after about 0.2 s of work
+    import time
+
+    scene = _scene(landscape.sinai(500, seed=1), walkers=1000, taps=3, steps_per_tap=10**15)
+    scene = scene.replace(protocol=scene.protocol.replace(quench=quench))
+    sampler = montecarlo.engines.ENGINES[engine]
+    calls, advance = [], sampler.advance
+
+    def interrupt_at_the_third_call(*args):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        advance(*args)
+
+    monkeypatch.setattr(sampler, "advance", interrupt_at_the_third_call)
+    montecarlo.run(scene.replace(protocol=scene.protocol.replace(taps=1, steps_per_tap=10)), engine=engine)
+    calls.clear()
+    start = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        montecarlo.run(scene, engine=engine, progress=False)
+    assert time.perf_counter() - start < 1.0
 
 
 @pytest.mark.parametrize("engine", ENGINES)

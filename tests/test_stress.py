@@ -52,8 +52,10 @@ def _walls_and_minima(ls):
 @pytest.mark.parametrize("temperature", [1e-8, 1.0, 1e8])
 def test_huge_energies_give_the_walkers_own_values(engine, temperature):
     ls = _huge_landscape()
-    ds = montecarlo.run(Scene(landscape=ls, walkers=500, seed=1, protocol=Tapping(temperature=temperature, taps=300),
-                              observables=("energy", "density", "positions")), engine=engine)
+    with pytest.warns(RuntimeWarning, match="energy_var exceeds the float range"):  # never silently inf
+        ds = montecarlo.run(Scene(landscape=ls, walkers=500, seed=1, protocol=Tapping(temperature=temperature,
+                                                                                      taps=300),
+                                  observables=("energy", "density", "positions")), engine=engine)
     assert ds.positions.min() >= 0 and ds.positions.max() < ls.n_sites
     # The observables are those of the sampled sites, computed as the engines do in units of
     # the energy scale s = 1e300 (so no sum overflows): the same up to the rounding of a sum
@@ -179,3 +181,22 @@ def test_a_hundred_million_sites_within_memory():
     assert peak < 6 * 2**30, f"peak resident memory {peak / 2**30:.1f} GiB"
     with pytest.raises(ValueError, match="engine 'exact' on this scene needs about"):
         montecarlo.run(scene.replace(observables=("density",)), engine="exact")
+
+
+@pytest.mark.parametrize("engine", SAMPLERS + ["exact"])
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+def test_subnormal_energies_give_finite_values(engine, boundary):
+    # max |V| ~ 1e-310: the energy scale is a subnormal power of two, whose inverse is inf
+    # (it made every density NaN); the statistics must still be those of the walkers.
+    energy = landscape.sinai(50, seed=4, boundary=boundary).energy
+    ls = Landscape(energy=energy / np.abs(energy).max() * 1e-310, boundary=boundary)
+    assert 1.0 / ls.energy_scale == np.inf
+    observables = ("energy", "density") + (("positions",) if engine != "exact" else ())
+    ds = montecarlo.run(Scene(landscape=ls, walkers=400, seed=2, observables=observables,
+                              protocol=Tapping(temperature=3e-311, taps=200)), engine=engine)
+    assert np.all(np.isfinite(ds.density)) and np.all(np.isfinite(ds.energy))
+    assert float(ds.density[0]) == pytest.approx(0.0, abs=0.15)  # a uniform start (400 walkers: SE ~0.03)
+    if engine != "exact":
+        # the walkers' own energies, in units of the scale (exact: a power of two)
+        scaled = ls.energy[ds.positions.values] / ls.energy_scale
+        np.testing.assert_allclose(ds.energy / ls.energy_scale, scaled.mean(axis=1), rtol=0, atol=1e-12)
