@@ -16,6 +16,8 @@ from pathlib import Path
 
 import matplotlib
 
+from _mesocompaction.files import atomic_path, check_output_file, check_output_folder
+
 matplotlib.use("Agg")
 
 DEFAULT_SCENE = resources.files("montecarlo") / "scenes" / "default.toml"
@@ -27,6 +29,7 @@ def _run_file(path, out: Path, stem: str, progress: bool = True):
     from .scans import scan
     from .scenefile import load_scene_file
 
+    check_output_folder(out)  # before the run: an unusable --out must not cost the computation
     scene, options = load_scene_file(path)
     start = time.perf_counter()
     if options["grid"]:
@@ -34,13 +37,25 @@ def _run_file(path, out: Path, stem: str, progress: bool = True):
     else:
         ds = run(scene, engine=options["engine"], progress=progress)
     elapsed = time.perf_counter() - start
-    out.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(out / f"{stem}.nc")
+    written = [_write_netcdf(ds, out / f"{stem}.nc")]
     if "density" in ds:
-        ax = plot_compaction(ds)
-        ax.figure.savefig(out / f"{stem}.png", dpi=120)
-    _print_table(ds, elapsed, out, stem)
+        written.append(_write_figure(plot_compaction(ds).figure, out / f"{stem}.png"))
+    _print_table(ds, elapsed, written)
     return ds
+
+
+def _write_netcdf(ds, path: Path) -> Path:
+    """Write ``ds`` to ``path`` atomically (see ``atomic_path``); return ``path``."""
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp)
+    return path
+
+
+def _write_figure(fig, path: Path) -> Path:
+    """Save ``fig`` as a PNG at ``path`` atomically; return ``path``."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
+    return path
 
 
 def _parse_grid(items) -> dict:
@@ -68,6 +83,9 @@ def _scan_file(path, grid_items, store, workers, out: Path):
     from .scans import scan
     from .scenefile import load_scene_file
 
+    check_output_folder(out)  # before the scan: an unusable --out or --store must not cost it
+    if store is not None:
+        check_output_file(store, "--store")
     scene, options = load_scene_file(path)
     grid = {**options["grid"], **_parse_grid(grid_items)}
     if not grid:
@@ -76,15 +94,14 @@ def _scan_file(path, grid_items, store, workers, out: Path):
     ds = scan(scene, engine=options["engine"], store=store, workers=workers, progress=True, **grid)
     elapsed = time.perf_counter() - start
     stem = Path(path).stem
-    out.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(out / f"{stem}_scan.nc")
+    written = _write_netcdf(ds, out / f"{stem}_scan.nc")
     if "density" in ds and list(grid) == ["temperature"] and "realization" not in ds.dims:
-        plot_compaction(ds).figure.savefig(out / f"{stem}_scan.png", dpi=120)
-    print(f"scan of {ds.attrs['scan_grid']} in {elapsed:.1f} s; wrote {out / f'{stem}_scan.nc'}")
+        _write_figure(plot_compaction(ds).figure, out / f"{stem}_scan.png")
+    print(f"scan of {ds.attrs['scan_grid']} in {elapsed:.1f} s; wrote {written}")
     return ds
 
 
-def _print_table(ds, elapsed, out, stem):
+def _print_table(ds, elapsed, written):
     last = int(ds.tap[-1])
     print(f"\n{ds.attrs['engine']} run, {elapsed:.1f} s; final state after {last} taps:")
     print(f"{'temperature [epsilon]':>22} {'density nu':>11} {'energy [epsilon]':>17}")
@@ -95,7 +112,6 @@ def _print_table(ds, elapsed, out, stem):
         nu = f"{float(row['density']):11.4f}" if "density" in row else f"{'-':>11}"
         e = f"{float(row['energy']):17.4f}" if "energy" in row else f"{'-':>17}"
         print(f"{t:22g} {nu} {e}")
-    written = [f for f in (out / f"{stem}.nc", out / f"{stem}.png") if f.exists()]
     print("wrote " + ", ".join(str(f) for f in written))
 
 

@@ -37,12 +37,32 @@ def _check_keys(table: dict, allowed, where: str):
         raise ValueError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}")
 
 
+def _load_energy(name, base: Path) -> np.ndarray:
+    """The energies of ``[landscape] file = name`` (a ``.npy`` file, relative to the scene file's folder)."""
+    if not isinstance(name, str):
+        raise TypeError(f"[landscape] file must be a path string, got {name!r} ({type(name).__name__})")
+    path = base / name
+    try:
+        energy = np.load(path)  # allow_pickle=False: a scene file never runs pickled code
+    except FileNotFoundError:
+        raise ValueError(f"[landscape] file {path}: no such file") from None
+    except OSError as exc:
+        raise ValueError(f"[landscape] file {path} cannot be read: {exc.strerror or exc}") from None
+    except (ValueError, EOFError) as exc:
+        # np.load's own messages do not name the file.
+        raise ValueError(f"[landscape] file {path} must be a NumPy .npy file of energies: {exc}") from None
+    if not isinstance(energy, np.ndarray):
+        energy.close()
+        raise ValueError(f"[landscape] file {path} must be a .npy file holding one array, got an .npz archive")
+    return energy
+
+
 def _build_landscape(table: dict, base: Path, recipe: bool):
     table = dict(table)
     if "file" in table:
         _check_keys(table, {"file", "boundary"}, "[landscape] with file")
-        energy = np.load(base / table["file"])
-        return _landscape.Landscape(energy=energy, boundary=table.get("boundary", "reflecting"))
+        return _landscape.Landscape(energy=_load_energy(table["file"], base),
+                                    boundary=table.get("boundary", "reflecting"))
     name = table.pop("generator", None)
     if name not in GENERATORS:
         raise ValueError(f"[landscape] generator must be one of {sorted(GENERATORS)} (or give file=), got {name!r}")
@@ -74,6 +94,9 @@ def load_scene_file(path) -> tuple[Scene, dict]:
         raise ValueError(f"[protocol] kind must be one of {sorted(PROTOCOLS)}, got {kind!r}")
     grid = {}
     if kind == "tapping" and isinstance(protocol_table.get("temperature"), list):
+        if not protocol_table["temperature"]:
+            raise ValueError("[protocol] temperature must be a number or a non-empty list of numbers "
+                             "(one scan point each), got []")
         grid["temperature"] = protocol_table["temperature"]
         protocol_table["temperature"] = grid["temperature"][0]
     try:
@@ -81,6 +104,10 @@ def load_scene_file(path) -> tuple[Scene, dict]:
     except TypeError as exc:
         raise ValueError(f"[protocol] {exc}") from None
     fields = {k: doc[k] for k in ("walkers", "start", "observables", "samples", "seed", "realizations") if k in doc}
+    # Scene iterates over observables: a number would fail with a message that names no field.
+    if not isinstance(fields.get("observables", ()), (str, list, tuple)):
+        raise TypeError(f"observables must be a name or a list of names, got {fields['observables']!r} "
+                        f"({type(fields['observables']).__name__})")
     scene = Scene(landscape=ls, protocol=protocol, **fields)
     engine = doc.get("engine", "metropolis")
     if engine not in ENGINE_CHOICES:

@@ -1,5 +1,6 @@
 """The command line: scene files and the demo."""
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -106,3 +107,153 @@ def test_command_line_scene_file_and_python_scan_the_same_points(tmp_path):
     for written in ("one_scan.nc", "list.nc"):
         with xr.open_dataset(tmp_path / written) as f:
             xr.testing.assert_identical(f.load(), python)
+
+
+TINY = ("walkers = 50\nsamples = 5\nseed = 1\n[landscape]\ngenerator = 'sinai'\nn_sites = 50\nseed = 2\n"
+        "[protocol]\ntaps = 20\ntemperature = 1.0\n")
+
+
+def _tiny_scene(tmp_path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return path
+
+
+def _full_disk(path):
+    """A writer that starts the file, then fails as a full disk does."""
+    with open(path, "wb") as fh:
+        fh.write(b"half a file")
+    raise OSError(28, "No space left on device")
+
+
+@pytest.mark.parametrize("command, written", [("demo", "compaction"), ("run", "tiny"), ("scan", "tiny_scan")])
+@pytest.mark.parametrize("writer, suffix", [("netcdf", ".nc"), ("figure", ".png")])
+def test_failed_rewrite_keeps_the_earlier_file(tmp_path, monkeypatch, capsys, command, written, writer, suffix):
+    import matplotlib.figure
+
+    import montecarlo.__main__ as cli
+
+    scene = _tiny_scene(tmp_path)
+    monkeypatch.setattr(cli, "DEFAULT_SCENE", scene)  # the demo on a tiny scene: seconds, not minutes
+    out = tmp_path / "out"
+    out.mkdir()
+    final = out / (written + suffix)
+    final.write_bytes(b"the earlier good file")
+    if writer == "netcdf":
+        monkeypatch.setattr(xr.Dataset, "to_netcdf", lambda self, path, *a, **k: _full_disk(path))
+    else:
+        monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, path, *a, **k: _full_disk(path))
+    args = {"demo": ["demo"], "run": ["run", str(scene)],
+            "scan": ["scan", str(scene), "--grid", "temperature=1,2", "--workers", "1"]}[command]
+    assert main(args + ["--out", str(out)]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert final.read_bytes() == b"the earlier good file"
+    assert {p.name for p in out.iterdir()} <= {final.name, f"{written}.nc"}  # no temp file left
+
+
+def test_outputs_are_complete_after_a_rewrite(tmp_path):
+    scene = _tiny_scene(tmp_path)
+    for _ in range(2):  # the second run replaces the first one's files
+        assert main(["run", str(scene), "--out", str(tmp_path / "out")]) == 0
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["tiny.nc", "tiny.png"]
+    with xr.open_dataset(tmp_path / "out" / "tiny.nc") as f:
+        assert int(f.tap[-1]) == 20
+
+
+def _refuse_work(*args, **kwargs):
+    pytest.fail("the computation started before the output paths were checked")
+
+
+def _unusable(tmp_path, kind, monkeypatch):
+    (tmp_path / "a_file").write_text("x")
+    if kind == "file":
+        return tmp_path / "a_file"
+    if kind == "under_a_file":
+        return tmp_path / "a_file" / "sub"
+    if kind == "folder":
+        (tmp_path / "a_folder").mkdir()
+        return tmp_path / "a_folder"
+    # "refused": a folder where creating a file fails (permission bits alone do not stop root).
+    import tempfile
+
+    refused, create = tmp_path / "read_only", tempfile.TemporaryFile
+
+    def refuse(*args, dir=None, **kwargs):
+        if dir is not None and Path(dir) == refused:
+            raise PermissionError(13, "Permission denied")
+        return create(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
+    return refused
+
+
+@pytest.mark.parametrize("kind", ["file", "under_a_file", "refused"])
+@pytest.mark.parametrize("command", ["demo", "run", "scan"])
+def test_unusable_out_is_refused_before_any_work(tmp_path, monkeypatch, capsys, command, kind):
+    import montecarlo.engines
+    import montecarlo.scans
+
+    monkeypatch.setattr(montecarlo.engines, "run", _refuse_work)
+    monkeypatch.setattr(montecarlo.scans, "scan", _refuse_work)
+    scene = _tiny_scene(tmp_path)
+    out = _unusable(tmp_path, kind, monkeypatch)
+    args = {"demo": ["demo"], "run": ["run", str(scene)], "scan": ["scan", str(scene), "--grid", "temperature=1,2"]}
+    assert main(args[command] + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --out") and str(out) in err[0]
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root writes in read-only folders")
+def test_read_only_out_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    import montecarlo.engines
+
+    monkeypatch.setattr(montecarlo.engines, "run", _refuse_work)
+    out = tmp_path / "read_only"
+    out.mkdir(mode=0o500)
+    assert main(["run", str(_tiny_scene(tmp_path)), "--out", str(out)]) == 2
+    assert str(out) in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["folder", "under_a_file", "refused"])
+def test_unusable_store_is_refused_before_any_work(tmp_path, monkeypatch, capsys, kind):
+    import montecarlo.scans
+
+    monkeypatch.setattr(montecarlo.scans, "scan", _refuse_work)
+    out = tmp_path / "out"
+    out.mkdir()
+    store = _unusable(tmp_path, kind, monkeypatch)
+    if kind == "refused":
+        store = store / "s.nc"
+    args = ["scan", str(_tiny_scene(tmp_path)), "--grid", "temperature=1,2", "--store", str(store), "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --store") and str(store) in err[0]
+
+
+SCENE_BODY = "walkers = 10\n[landscape]\ngenerator = 'sinai'\nn_sites = 10\n[protocol]\ntaps = 5\n"
+
+
+@pytest.mark.parametrize(
+    "text, error, words",
+    [
+        (SCENE_BODY + "temperature = []\n", ValueError, r"\[protocol\] temperature must be .* non-empty list.* got \[\]"),
+        ("observables = 5\n" + SCENE_BODY + "temperature = 1.0\n", TypeError,
+         r"observables must be a name or a list of names, got 5 \(int\)"),
+        ("walkers = 10\n[landscape]\nfile = 5\n[protocol]\ntemperature = 1.0\ntaps = 5\n", TypeError,
+         r"\[landscape\] file must be a path string, got 5 \(int\)"),
+        ("walkers = 10\n[landscape]\nfile = 'text.npy'\n[protocol]\ntemperature = 1.0\ntaps = 5\n", ValueError,
+         r"\[landscape\] file .*text\.npy must be a NumPy \.npy file"),
+        ("walkers = 10\n[landscape]\nfile = 'missing.npy'\n[protocol]\ntemperature = 1.0\ntaps = 5\n", ValueError,
+         r"\[landscape\] file .*missing\.npy: no such file"),
+    ],
+    ids=["empty-temperatures", "observables-number", "file-number", "text-as-npy", "missing-npy"],
+)
+def test_bad_scene_values_name_the_field_or_file(tmp_path, capsys, text, error, words):
+    (tmp_path / "text.npy").write_text("0.0 1.0 0.5\n")  # a text file under a .npy name
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(error, match=words):
+        load_scene_file(path)
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")

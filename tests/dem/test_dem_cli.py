@@ -1,0 +1,67 @@
+"""The ``python -m dem_link`` command line: bad input refused in one line, outputs written atomically."""
+
+import pytest
+import xarray as xr
+
+from dem_link.__main__ import main
+
+# The smallest job that runs (fewer spheres make the box smaller than the neighbour cutoff).
+TINY = ["--n-spheres", "40", "--cycles", "1", "--sample-every", "500", "--quiet"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--n-spheres", "1"], "n_spheres must be >= 2, got 1"),
+        (["--phi-min", "nan"], "must not be NaN"),
+        (["--phi-max", "nan"], "phi_max must not be NaN"),
+        (["--cycles", "0"], "cycles must be >= 1, got 0"),
+        (["--strain-rate", "-1"], "strain_rate must be > 0"),
+    ],
+)
+def test_bad_values_give_one_error_line(tmp_path, capsys, args, words):
+    assert main(TINY + ["--out", str(tmp_path)] + args) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and words in err[0]
+
+
+def test_out_an_existing_file_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    import dem_link
+
+    monkeypatch.setattr(dem_link, "random_packing", lambda **kw: pytest.fail("DEM work started before --out was checked"))
+    out = tmp_path / "a_file"
+    out.write_text("x")
+    assert main(TINY + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --out") and str(out) in err[0]
+
+
+def _full_disk(path):
+    """A writer that starts the file, then fails as a full disk does."""
+    with open(path, "wb") as fh:
+        fh.write(b"half a file")
+    raise OSError(28, "No space left on device")
+
+
+@pytest.mark.parametrize("failing", ["dem_history.nc", "dem_history.png"])
+def test_failed_rewrite_keeps_the_earlier_file(tmp_path, monkeypatch, capsys, failing):
+    import matplotlib.figure
+
+    final = tmp_path / failing
+    final.write_bytes(b"the earlier good file")
+    if failing.endswith(".nc"):
+        monkeypatch.setattr(xr.Dataset, "to_netcdf", lambda self, path, *a, **k: _full_disk(path))
+    else:
+        monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, path, *a, **k: _full_disk(path))
+    assert main(TINY + ["--out", str(tmp_path)]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert final.read_bytes() == b"the earlier good file"
+    assert {p.name for p in tmp_path.iterdir()} <= {"dem_history.nc", "dem_history.png"}  # no temp file left
+
+
+def test_tiny_job_writes_both_files(tmp_path, capsys):
+    assert main(TINY + ["--out", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dem_history.nc", "dem_history.png"]
+    with xr.open_dataset(tmp_path / "dem_history.nc") as f:
+        assert "phi_J" in f
+    assert "wrote" in capsys.readouterr().out
