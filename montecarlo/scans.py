@@ -6,20 +6,24 @@ values, taken as their field's type (temperature 1 is 1.0), so the result is
 the same serially, in processes and on Dask, from Python, scene files and the
 command line, and adding or reordering grid points never changes the others.
 With ``store=`` every finished point is written to disk as it completes
-(atomically), and a rerun with the same store computes only the points still
-missing.
+(atomically, with a checksum), and a rerun with the same store computes only
+the points still missing.
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
 import hashlib
 import itertools
 import json
 import logging
 import multiprocessing
 import os
+import secrets
+import socket
 import sys
+import tempfile
 import warnings
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -170,40 +174,203 @@ def _died_message(running: list, total: int, unfinished: int, store) -> str:
             f"had finished{kept}. Rerun with workers=1 (one point at a time) or fewer walkers")
 
 
+_CHECKSUM = "scan_checksum"  # the attr of a part that holds the SHA-256 of its contents
+
+
+def _checksum(ds: xr.Dataset) -> str:
+    """SHA-256 of a Dataset's contents.
+
+    Covers every variable's and coordinate's name, dims, dtype, shape, bytes and
+    attrs, and the Dataset's attrs (but ``scan_checksum`` itself).
+    """
+    digest = hashlib.sha256()
+
+    def feed(value):
+        array = np.asarray(value)
+        if array.dtype.kind == "O":  # strings read back from netCDF: hash their text, not object pointers
+            array = array.astype(str)
+        for chunk in (array.dtype.str.encode(), repr(array.shape).encode(), array.tobytes()):
+            digest.update(len(chunk).to_bytes(8, "little") + chunk)  # length first: no two inputs run together
+
+    def feed_attrs(attrs):
+        for key in sorted(k for k in attrs if k != _CHECKSUM):
+            feed(key)
+            feed(attrs[key])
+
+    for name in sorted(ds.variables, key=str):
+        variable = ds.variables[name]
+        feed(str(name))
+        feed(list(variable.dims))
+        feed(variable.values)
+        feed_attrs(variable.attrs)
+    feed_attrs(ds.attrs)
+    return digest.hexdigest()
+
+
+def _temporary(path: Path) -> Path:
+    """A name beside ``path`` that no other writer uses (this process's id and a random part)."""
+    return path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
 class _Store:
     """Finished points as NetCDF files in ``<store>.parts/``, one per point, written
-    atomically; the combined Dataset goes to ``<store>`` at the end."""
+    atomically; the combined Dataset goes to ``<store>`` at the end.
+
+    The parts folder records the scan it belongs to (``identity.json``: scene,
+    engine and version) and is held under an exclusive lock (``.lock``) from
+    opening to :meth:`close`. Every part carries the SHA-256 of its contents
+    (attr ``scan_checksum``); a part that fails it or cannot be read is moved
+    aside to ``<part>.corrupt`` with a warning, and its point computed again.
+
+    Parameters
+    ----------
+    path : path
+        The store: the file the combined Dataset is written to.
+    identity : str
+        The scan's identity, as JSON of a dict (scene, engine, version).
+
+    Raises
+    ------
+    ValueError
+        When ``path`` cannot be used (a directory, under a regular file, in a
+        folder that cannot be written), or holds points of another scan.
+    RuntimeError
+        When another process holds the store.
+    """
 
     def __init__(self, path, identity: str):
         self.path = Path(path)
         self.parts = self.path.with_name(self.path.name + ".parts")
         self.identity = identity
-        self.parts.mkdir(parents=True, exist_ok=True)
+        self._check_usable()
+        self._lock = self._take_lock()
+        try:
+            for stale in self.parts.glob("*.tmp"):  # left by a killed writer: under the lock none is being written
+                stale.unlink()
+            self._check_identity()
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.close()
+
+    def close(self):
+        """Release the store for other scans."""
+        os.close(self._lock)  # closing the file releases its flock
+
+    def _unusable(self, why: str) -> ValueError:
+        return ValueError(f"store {self.path} cannot be used: {why}; give another store path")
+
+    def _check_usable(self):
+        """Refuse a path the scan could not write, before any point is computed."""
+        if self.path.is_dir():
+            raise self._unusable(f"{self.path} is a directory (the store is the file the result is written to)")
+        for folder in self.path.parents:
+            if folder.exists():
+                if not folder.is_dir():
+                    raise self._unusable(f"{folder} is a file, not a folder")
+                break
+        if self.parts.exists() and not self.parts.is_dir():
+            raise self._unusable(f"{self.parts}, the folder for its finished points, is a file")
+        try:
+            self.parts.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=self.path.parent):  # the combined file is written beside the store
+                pass
+        except OSError as exc:
+            raise self._unusable(f"{exc.filename or self.path.parent} cannot be written ({exc.strerror})") from exc
+
+    def _take_lock(self) -> int:
+        """The open lock file, exclusively flock-ed; the OS releases it when this process dies, so
+        a killed scan never blocks the next one."""
+        import fcntl  # POSIX only (flock): on Windows a scan with a store stops here
+
+        lock = self.parts / ".lock"
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise self._unusable(f"{lock} cannot be written ({exc.strerror})") from exc
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RuntimeError(f"store {self.path} is in use by process {holder} (another scan writes to it, "
+                               f"locked through {lock}); wait for it to finish, or give another store path") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} on {socket.gethostname()}".encode())  # for the refusal above
+        return fd
+
+    def _check_identity(self):
+        """Refuse a parts folder of another scan (whether or not a point of this grid is in it);
+        a new folder records this scan's identity."""
+        record = self.parts / "identity.json"
+        mine = json.loads(self.identity)
+        if record.exists():
+            try:
+                theirs = json.loads(record.read_text())
+            except (OSError, ValueError) as exc:
+                raise self._unusable(f"{record}, the record of its scan, cannot be read ({exc})") from exc
+            if theirs != mine:
+                differ = [key for key in mine if theirs.get(key) != mine[key]] or ["identity"]
+                raise ValueError(f"store {self.path} holds points of a different scan (another "
+                                 f"{' and '.join(differ)}, recorded in {record}); give another store path, "
+                                 f"or delete {self.path} and {self.parts} to start this scan there afresh")
+        elif any(self.parts.glob("*.nc")):
+            raise ValueError(f"store {self.path} holds points without a record of their scan ({record} is "
+                             f"missing: written by an older version); give another store path, or delete "
+                             f"{self.parts} to compute its points again")
+        else:
+            tmp = _temporary(record)
+            tmp.write_text(json.dumps(mine, indent=1))
+            os.replace(tmp, record)
 
     def _file(self, point: dict) -> Path:
         return self.parts / (hashlib.sha256(json.dumps(point, sort_keys=True).encode()).hexdigest()[:24] + ".nc")
 
-    def load(self, point: dict):
+    def _set_aside(self, path: Path, point: dict, why: str) -> None:
+        """Move a damaged part out of the way (kept for a look) so that its point is computed again."""
+        aside = path.with_name(path.name + ".corrupt")
+        os.replace(path, aside)
+        warnings.warn(f"scan: part {path} of store {self.path} is damaged ({why}); moved to {aside}, "
+                      f"its point {point} will be recomputed", RuntimeWarning, stacklevel=4)
+
+    def load(self, point: dict) -> xr.Dataset | None:
+        """The stored Dataset of ``point``, or None when it is not stored (or was damaged)."""
         path = self._file(point)
         if not path.exists():
             return None
-        with xr.open_dataset(path) as ds:
-            ds = ds.load()
-        if ds.attrs.get("scan_identity") != self.identity:
-            raise ValueError(
-                f"store {self.path} holds points of a different scan (another scene, engine or version); "
-                "give another store path or delete it")
-        del ds.attrs["scan_identity"]
+        try:
+            with xr.open_dataset(path) as ds:
+                ds = ds.load()
+        except Exception as exc:  # damage shows as OSError, ValueError, KeyError, RuntimeError... from netCDF/HDF5
+            first = str(exc).split(". ")[0].splitlines()  # xarray's "no matching IO backend" goes on for lines
+            return self._set_aside(path, point, f"it cannot be read: {type(exc).__name__}: {first[0] if first else ''}")
+        if ds.attrs.get(_CHECKSUM) != _checksum(ds):
+            return self._set_aside(path, point, "its contents do not match their checksum" if _CHECKSUM in ds.attrs
+                                   else "it has no checksum")
+        if ds.attrs.get("scan_identity") != self.identity:  # a part copied in from another store
+            raise ValueError(f"store {self.path} holds points of a different scan (part {path}: another scene, "
+                             f"engine or version); give another store path, or delete {path}")
+        ds.attrs = {k: v for k, v in ds.attrs.items() if k not in ("scan_identity", _CHECKSUM)}
         return ds
 
     def save(self, point: dict, ds: xr.Dataset):
+        """Write ``point``'s Dataset with its checksum, atomically: a part file is always complete."""
         path = self._file(point)
-        tmp = path.with_suffix(".tmp")
+        tmp = _temporary(path)
         ds.assign_attrs(scan_identity=self.identity).to_netcdf(tmp)
-        os.replace(tmp, path)  # atomic: a part file is always complete
+        with xr.open_dataset(tmp) as back:  # the checksum of what a load reads back, decoded
+            checksum = _checksum(back.load())
+        xr.Dataset(attrs={_CHECKSUM: checksum}).to_netcdf(tmp, mode="a")
+        os.replace(tmp, path)
 
     def finish(self, ds: xr.Dataset):
-        tmp = self.path.with_name(self.path.name + ".tmp")
+        """Write the combined Dataset to the store, atomically."""
+        tmp = self.path.with_name(self.path.name + ".tmp")  # one name is enough: the lock makes it this scan's
         ds.to_netcdf(tmp)
         os.replace(tmp, self.path)
 
@@ -255,7 +422,14 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     store : path, optional
         A NetCDF file for the result; every finished point is saved beside it
         (in ``<store>.parts/``) as it completes, so an interrupted scan resumes
-        where it stopped when rerun with the same store.
+        where it stopped when rerun with the same store. A store belongs to one
+        scan (scene, engine and version, recorded in ``<store>.parts/identity.json``):
+        another scan on it is refused (ValueError), as is a path that cannot be
+        written, before any point starts. A running scan holds its store: a
+        second scan on it is refused (RuntimeError) until the first ends or
+        dies. A stored point that is damaged (it fails its checksum, or cannot
+        be read) is moved aside to ``<part>.corrupt`` with a RuntimeWarning and
+        computed again.
     progress : bool or None
         Progress bar over the points (None: when there are several).
     **grid : sequence
@@ -290,46 +464,46 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     if progress is None:
         progress = len(points) > 1
     identity = json.dumps({"scene": scene.to_json(), "engine": engine, "version": __version__})
-    saved = _Store(store, identity) if store is not None else None
-    results = {}
-    if saved is not None:
-        for i, point in enumerate(points):
-            ds = saved.load(point)
-            if ds is not None:
+    with (_Store(store, identity) if store is not None else contextlib.nullcontext()) as saved:
+        results = {}
+        if saved is not None:
+            for i, point in enumerate(points):
+                ds = saved.load(point)
+                if ds is not None:
+                    results[i] = ds
+            log.info("scan: %d of %d points already in %s", len(results), len(points), store)
+        todo = [i for i in range(len(points)) if i not in results]
+
+        with progress_bar(len(points), "scan", bool(progress), unit="point") as bar:
+            bar.update(len(results))
+
+            def finished(i, ds):
                 results[i] = ds
-        log.info("scan: %d of %d points already in %s", len(results), len(points), store)
-    todo = [i for i in range(len(points)) if i not in results]
+                if saved is not None:
+                    saved.save(points[i], ds)
+                bar.update()
 
-    with progress_bar(len(points), "scan", bool(progress), unit="point") as bar:
-        bar.update(len(results))
+            if client is not None:
+                from distributed import as_completed as dask_completed
 
-        def finished(i, ds):
-            results[i] = ds
-            if saved is not None:
-                saved.save(points[i], ds)
-            bar.update()
-
-        if client is not None:
-            from distributed import as_completed as dask_completed
-
-            futures = {client.submit(_compute_point, scene, points[i], engine, pure=False): i for i in todo}
-            for future in dask_completed(futures):
-                finished(futures[future], future.result())
-        elif workers > 1 and len(todo) > 1:
-            main = _unimportable_main()
-            if main is not None:
-                warnings.warn(f"scan: the main module ({main}) cannot be imported by worker processes; "
-                              f"running the {len(todo)} points in this process", RuntimeWarning, stacklevel=2)
-            elif not _in_processes(scene, engine, points, todo, finished, workers, max(1, cores // workers), store):
-                warnings.warn("scan: worker processes could not start (each imports the main module: a script "
-                              "must scan under `if __name__ == '__main__':`, or pass workers=1); running the "
-                              f"{len(todo)} points in this process", RuntimeWarning, stacklevel=2)
-        for i in todo:  # workers == 1, a single point, or workers that could not start
-            if i not in results:
-                finished(i, _compute_point(scene, points[i], engine))
-    out = _combine(scene, names, values, [results[i] for i in range(len(points))])
-    if saved is not None:
-        saved.finish(out)
+                futures = {client.submit(_compute_point, scene, points[i], engine, pure=False): i for i in todo}
+                for future in dask_completed(futures):
+                    finished(futures[future], future.result())
+            elif workers > 1 and len(todo) > 1:
+                main = _unimportable_main()
+                if main is not None:
+                    warnings.warn(f"scan: the main module ({main}) cannot be imported by worker processes; "
+                                  f"running the {len(todo)} points in this process", RuntimeWarning, stacklevel=2)
+                elif not _in_processes(scene, engine, points, todo, finished, workers, max(1, cores // workers), store):
+                    warnings.warn("scan: worker processes could not start (each imports the main module: a script "
+                                  "must scan under `if __name__ == '__main__':`, or pass workers=1); running the "
+                                  f"{len(todo)} points in this process", RuntimeWarning, stacklevel=2)
+            for i in todo:  # workers == 1, a single point, or workers that could not start
+                if i not in results:
+                    finished(i, _compute_point(scene, points[i], engine))
+        out = _combine(scene, names, values, [results[i] for i in range(len(points))])
+        if saved is not None:
+            saved.finish(out)
     return out
 
 
