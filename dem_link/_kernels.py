@@ -236,6 +236,10 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
     separate passes, so the grouping of steps into calls does not change any
     bit.
 
+    The status is ``STATUS_BLOWUP`` when a speed after the opening half kick
+    exceeds ``sqrt(v2_max)`` or a velocity or position is not finite (the
+    closing half kick of the last step is left to the caller to check).
+
     Returns ``(nbr, status, steps_done, n_rebuilds)``.
     """
     n = pos.shape[0]
@@ -277,6 +281,9 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
                     elif x < 0.0:
                         x += la
                     if not (x >= 0.0 and x < la):
+                        if not (abs(x) < np.inf):
+                            # wrapping would hide a non-finite position (at 0)
+                            v2 = np.nan
                         x = x - la * np.floor(x / la)
                         if not (x < la):
                             x = 0.0
@@ -288,7 +295,9 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
                 if d2 > dm:
                     dm = d2
                 if not (v2 <= vm):
-                    vm = v2
+                    # a NaN speed is kept as inf: a later finite speed of the chunk
+                    # must not overwrite it
+                    vm = v2 if v2 <= np.inf else np.inf
             dmax[c] = dm
             vmax[c] = vm
         for a in range(3):
@@ -324,7 +333,9 @@ def run_steps(pos, vel, force, vpred, radius, inv_mass, box, rates, grow, k, gam
             for a in range(3):
                 fi = _merged_force(fbuf, nb, i, a, gamb, vpred)
                 force[i, a] = fi
-                vel[i, a] = vel[i, a] + h * fi * im
+                # h * (fi * im), grouped as in the loop: splitting a run into calls
+                # must not change a bit
+                vel[i, a] = vel[i, a] + h * (fi * im)
     return nbr, status, steps_done, n_rebuilds
 
 

@@ -42,6 +42,12 @@ class Material:
     gamma_b : float
         Background viscosity [kg/s], >= 0.
 
+    Raises
+    ------
+    ValueError
+        Also when the derived radii, masses or contact time are not positive
+        finite float64 numbers (fields at the edges of float range).
+
     Examples
     --------
     >>> m = Material()
@@ -65,12 +71,41 @@ class Material:
         set_(self, "k_n", check_real("k_n", self.k_n, positive=True))
         set_(self, "gamma_n", check_real("gamma_n", self.gamma_n, nonnegative=True))
         set_(self, "gamma_b", check_real("gamma_b", self.gamma_b, nonnegative=True))
+        self._check_derived()
         r = self.r_min
         m_red = 0.5 * self.mass(r)
         if self.gamma_n / (2 * m_red) >= math.sqrt(self.k_n / m_red):
             raise ValueError(
                 f"gamma_n={self.gamma_n} overdamps the contact of the smallest spheres "
                 f"(need gamma_n < 2 sqrt(k_n m_red) = {2 * math.sqrt(self.k_n * m_red):.3g})")
+        t_c = self.shortest_contact_time
+        if not 0.0 < t_c < math.inf:
+            raise ValueError(
+                f"k_n={self.k_n} kg/s^2 with the smallest sphere mass {2 * m_red:.3g} kg gives "
+                f"a shortest contact time of {t_c} s, not a positive finite float64; "
+                f"use SI values of ordinary size")
+
+    def _check_derived(self) -> None:
+        """Refuse fields whose radii or masses leave float64 (each field alone is
+        finite: density 1e-320 makes the mass 0, mean_radius 1e200 makes r^3 overflow)."""
+        radii = {"r_min": self.r_min, "r_max": self.r_max}
+        for name, r in radii.items():
+            if not 0.0 < r < math.inf:
+                raise ValueError(
+                    f"mean_radius={self.mean_radius} m and polydispersity={self.polydispersity} "
+                    f"give {name}={r} m, not a positive finite float64; "
+                    f"use SI values of ordinary size")
+        for name, r in radii.items():
+            try:
+                m = self.mass(r)
+            except OverflowError:  # r ** 3 of a Python float raises instead of giving inf
+                m = math.inf
+            if not 0.0 < m < math.inf:
+                raise ValueError(
+                    f"density={self.density} kg/m^3, mean_radius={self.mean_radius} m and "
+                    f"polydispersity={self.polydispersity} give the sphere of {name}={r:.3g} m "
+                    f"a mass of {m} kg, not a positive finite float64; "
+                    f"use SI values of ordinary size")
 
     @property
     def r_min(self) -> float:

@@ -27,6 +27,20 @@ def volume_fraction(radii, box) -> float:
     return sphere_volume(radii) / float(np.prod(box))
 
 
+def _check_distinct_centres(pos: np.ndarray) -> None:
+    """Refuse two spheres at the same (wrapped) centre: their contact normal is
+    0/0, and the NaN forces it gives would spread through the packing."""
+    order = np.lexsort(pos.T[::-1])
+    same = np.all(pos[order[1:]] == pos[order[:-1]], axis=1)
+    if same.any():
+        first = int(np.argmax(same))
+        i, j = sorted((int(order[first]), int(order[first + 1])))
+        raise ValueError(
+            f"positions: spheres {i} and {j} coincide at {pos[i].tolist()} m "
+            f"({int(same.sum())} coincident pair(s) in all); the contact between "
+            f"coincident centres has no direction: move one of them")
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Packing:
     """A snapshot of the DEM state (immutable; arrays are read-only copies).
@@ -77,6 +91,7 @@ class Packing:
         pos = np.array(as_float_array("positions", self.positions, shape=(n, 3)))
         pos = pos - box * np.floor(pos / box)
         pos[pos >= box] = 0.0
+        _check_distinct_centres(pos)
         pos.setflags(write=False)
         vel = (np.zeros((n, 3)) if self.velocities is None
                else as_float_array("velocities", self.velocities, shape=(n, 3)))

@@ -47,8 +47,38 @@ class Stage:
     kind: int
 
 
-def _steps(strain: float, rate: float, dt: float) -> int:
-    return max(1, int(round(abs(strain) / (rate * dt))))
+#: Largest strain per step |rate| dt [1] accepted from a protocol: at 0.1 per
+#: step touching spheres (2 r apart) close by 0.2 r within one step, so a higher
+#: rate is an input error, not a fast protocol; it also keeps exp(rate dt), the
+#: box's factor per step, in float range.
+MAX_STEP_STRAIN = 0.1
+
+#: Step counts are int64 in the kernels.
+_MAX_STEPS = float(2 ** 63)
+
+
+def _check_rate(name: str, rate: float, dt: float) -> None:
+    """Refuse a strain rate ``rate`` [1/s] of more than MAX_STEP_STRAIN per step."""
+    if not abs(rate) * dt <= MAX_STEP_STRAIN:
+        raise ValueError(
+            f"{name}={rate:.4g} 1/s is a strain of {abs(rate) * dt:.3g} per step of "
+            f"dt={dt:.4g} s, above {MAX_STEP_STRAIN}; use |{name}| <= "
+            f"{MAX_STEP_STRAIN / dt:.3g} 1/s")
+
+
+def _check_count(name: str, value: float, count: float) -> None:
+    """Refuse ``count`` steps that int64 cannot hold (``name=value`` caused them)."""
+    if not count < _MAX_STEPS:
+        raise ValueError(f"{name}={value:.4g} gives {count:.3g} steps, more than int64 holds "
+                         f"({_MAX_STEPS:.3g}); change {name}")
+
+
+def _steps(strain: float, rate: float, dt: float, name: str) -> int:
+    """Steps [1] of a strain ``strain`` at rate ``rate`` (the field ``name``), at least 1."""
+    _check_rate(name, rate, dt)
+    count = abs(strain) / (rate * dt)
+    _check_count(name, rate, count)
+    return max(1, int(round(count)))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,7 +129,14 @@ class CyclicCompression:
         set_(self, "strain_rate", check_real("strain_rate", self.strain_rate, positive=True))
 
     def stages(self, phi0: float, dt: float) -> list[Stage]:
-        """Stages for a packing at volume fraction ``phi0`` [1] and time step ``dt`` [s]."""
+        """Stages for a packing at volume fraction ``phi0`` [1] and time step ``dt`` [s].
+
+        Raises
+        ------
+        ValueError
+            When a rate times ``dt`` exceeds :data:`MAX_STEP_STRAIN`, or a stage
+            needs more steps than int64 holds.
+        """
         if not phi0 < self.phi_max:
             raise ValueError(f"phi_max={self.phi_max} must exceed the packing's "
                              f"volume fraction {phi0:.6g}")
@@ -109,9 +146,13 @@ class CyclicCompression:
         phi = phi0
         for m in range(1, self.cycles + 1):
             out.append(Stage((-r, -r, -r), _steps(math.log(self.phi_max / phi),
-                                                   self.strain_rate, dt), m, STAGE_LOAD))
-            out.append(Stage((ur / 3.0,) * 3, _steps(math.log(self.phi_max / self.phi_min),
-                                                     ur, dt), m, STAGE_UNLOAD))
+                                                   self.strain_rate, dt, "strain_rate"),
+                             m, STAGE_LOAD))
+            out.append(Stage((ur / 3.0,) * 3,
+                             _steps(math.log(self.phi_max / self.phi_min), ur, dt,
+                                    "strain_rate" if self.unload_strain_rate is None
+                                    else "unload_strain_rate"),
+                             m, STAGE_UNLOAD))
             phi = self.phi_min
         return out
 
@@ -140,10 +181,16 @@ class DeviatoricShear:
         set_(self, "max_strain", check_real("max_strain", self.max_strain, positive=True))
 
     def stages(self, phi0: float, dt: float) -> list[Stage]:
-        """The one shear stage (time step ``dt`` [s]; ``phi0`` is not used)."""
+        """The one shear stage (time step ``dt`` [s]; ``phi0`` is not used).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`CyclicCompression.stages`.
+        """
         e = self.strain_rate / math.sqrt(3.0)
-        return [Stage((e, 0.0, -e), _steps(self.max_strain, self.strain_rate, dt), 0,
-                      STAGE_SHEAR)]
+        return [Stage((e, 0.0, -e), _steps(self.max_strain, self.strain_rate, dt,
+                                           "strain_rate"), 0, STAGE_SHEAR)]
 
     def to_dict(self) -> dict:
         return {"kind": "DeviatoricShear", **asdict(self)}
@@ -176,8 +223,18 @@ class DiagonalStrain:
         set_(self, "duration", check_real("duration", self.duration, positive=True))
 
     def stages(self, phi0: float, dt: float) -> list[Stage]:
-        """The one stage (time step ``dt`` [s]; ``phi0`` is not used)."""
-        return [Stage(self.rates, max(1, int(round(self.duration / dt))), 0, STAGE_STRAIN)]
+        """The one stage (time step ``dt`` [s]; ``phi0`` is not used).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`CyclicCompression.stages` (``duration`` for the step count).
+        """
+        for i, rate in enumerate(self.rates):
+            _check_rate(f"rates[{i}]", rate, dt)
+        count = self.duration / dt
+        _check_count("duration", self.duration, count)
+        return [Stage(self.rates, max(1, int(round(count))), 0, STAGE_STRAIN)]
 
     def to_dict(self) -> dict:
         return {"kind": "DiagonalStrain", "rates": list(self.rates),

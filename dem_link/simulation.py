@@ -12,7 +12,10 @@ import json
 import logging
 import math
 import os
+import tempfile
 import time as _time
+import zipfile
+import zlib
 from dataclasses import dataclass
 
 import numba
@@ -26,7 +29,7 @@ from _mesocompaction.provenance import provenance
 from . import _kernels
 from .material import Material
 from .packing import Packing, volume_fraction
-from .protocols import STAGES, Stage, protocol_from_dict
+from .protocols import STAGES, Stage, _check_count, protocol_from_dict
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +46,9 @@ BLOWUP_SPEED_FACTOR = 10.0
 #: Version 2: stages (``stages``, ``stage_index``, ``stage_done``), ``seed_entropy``
 #: and the protocol's ``"kind"`` key.
 CHECKPOINT_VERSION = 2
+
+#: Volumetric strain per step of :func:`prepare`'s default rate [1].
+PREPARE_STEP_STRAIN = 2e-5
 
 #: Below this many spheres the kernels run on one thread: the work per step is
 #: too small to pay for the parallel regions (and on a busy machine waiting
@@ -73,8 +79,9 @@ class BlowUpError(RuntimeError):
 
     Attributes
     ----------
-    packing : Packing
-        Last good state (at the last sample point).
+    packing : Packing or None
+        Last good state (at the last sample point); None when the state before
+        the failing steps was no valid Packing (not finite, coincident centres).
     trace : xarray.Dataset or None
         The samples up to that state.
     """
@@ -189,6 +196,14 @@ class Simulation:
                        time=max(self.time, 0.0), forces=self.force,
                        seed_entropy=self.seed_entropy)
 
+    def _packing_or_none(self) -> Packing | None:
+        """:attr:`packing`, or None where the state is not a valid Packing (not
+        finite, coincident centres): a BlowUpError must still be raised then."""
+        try:
+            return self.packing
+        except ValueError:
+            return None
+
     _ARRAYS = ("pos", "vel", "force", "box", "nbr", "nn", "ref_s", "ref_box")
 
     def get_state(self) -> dict:
@@ -232,15 +247,27 @@ class Simulation:
         Raises
         ------
         BlowUpError
-            On NaN or exploding velocities (state left as it was before the call).
+            On non-finite or exploding velocities or positions (state left as it
+            was before the call).
         RuntimeError
             When the box shrinks below twice the neighbour cutoff.
+        ValueError
+            When a rate scales the box out of float range in one step.
         """
-        n_steps = check_integer("n_steps", n_steps, minimum=0)
+        # the kernel counts steps in int64
+        n_steps = check_integer("n_steps", n_steps, minimum=0, maximum=np.iinfo(np.int64).max)
         if n_steps == 0:
             return
         rates = np.array([check_real(f"rates[{i}]", r) for i, r in enumerate(rates)])
-        grow = np.exp(rates * self.dt)
+        with np.errstate(over="ignore"):
+            grow = np.exp(rates * self.dt)
+        for i, g in enumerate(grow):
+            # 1/s rates of float range make the box infinite or zero in one step
+            if not (0.0 < g < math.inf):
+                raise ValueError(
+                    f"rates[{i}]={rates[i]:.4g} 1/s times dt={self.dt:.4g} s scales the box "
+                    f"by exp({rates[i] * self.dt:.4g}) per step, outside float range; "
+                    f"use a smaller rate")
         saved = self.get_state()
         mat = self.material
         with _kernel_threads(self.n_spheres):
@@ -251,6 +278,10 @@ class Simulation:
                 self.bounds, self.fbuf, self.v2_max, self.scratch)
         self.nbr = nbr
         self.n_rebuilds += nreb
+        if status == _kernels.STATUS_OK and not (np.einsum("ij,ij->i", self.vel, self.vel).max()
+                                                 <= self.v2_max):
+            # the kernel does not check the closing half kick of the last step
+            status, done = _kernels.STATUS_BLOWUP, done - 1
         if status != _kernels.STATUS_OK:
             self.fbuf[:] = 0.0
             bad_step = self.step + done + 1
@@ -258,8 +289,8 @@ class Simulation:
             if status == _kernels.STATUS_BLOWUP:
                 raise BlowUpError(
                     f"blow-up at step {bad_step}: non-finite or exploding velocities "
-                    f"(speed above {math.sqrt(self.v2_max):.3g} m/s); "
-                    f"state kept at step {self.step}", self.packing)
+                    f"or positions (speed above {math.sqrt(self.v2_max):.3g} m/s); "
+                    f"state kept at step {self.step}", self._packing_or_none())
             raise RuntimeError(
                 f"at step {bad_step} the box ({self.box.min():.4g} m) became smaller than "
                 f"twice the neighbour cutoff {2 * self.rc_max:.4g} m; use more spheres")
@@ -494,6 +525,64 @@ class _Runner:
         os.replace(tmp, path)
 
 
+def _check_writable(path) -> str:
+    """``path`` as a str, once a file could be written next to it.
+
+    Otherwise an unwritable path is found at the first save, possibly at the
+    end of a long run, whose result would be lost.
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise ValueError(f"checkpoint {path} is a directory; name a file (.npz) in it")
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=os.path.basename(path) + ".",
+                                         suffix=".probe"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"checkpoint {path} cannot be written ({exc.strerror or exc}); "
+                         f"choose a path in an existing, writable folder") from exc
+    return path
+
+
+#: Keys of a checkpoint's ``meta`` that :func:`resume` reads.
+_CHECKPOINT_META = ("step", "n_rebuilds", "stage_index", "stage_done", "dt", "skin",
+                    "time0", "seed_entropy", "material", "protocol", "config", "stages")
+
+
+def _read_checkpoint(path: str):
+    """``(meta, state, samples, radius, box0)`` of the checkpoint file ``path``.
+
+    A damaged file (not a zip, truncated, a member missing) raises one
+    ValueError naming it, instead of the zip, pickle or key error underneath.
+    """
+    damaged = f"checkpoint {path} is damaged ({{}}); delete it to start again with run()"
+    # not a zip: np.load would try it as a pickle and advise loading it unsafely
+    if os.path.isfile(path) and not zipfile.is_zipfile(path):
+        raise ValueError(damaged.format("not a complete .npz archive"))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("version") == CHECKPOINT_VERSION:
+                state = {k[6:]: z[k] for k in z.files if k.startswith("state_")}
+                samples = {k[7:]: list(z[k]) for k in z.files if k.startswith("sample_")}
+                radius = z["radius"]
+                box0 = z["box0"]
+    except FileNotFoundError:
+        raise
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile, zlib.error) as exc:
+        raise ValueError(damaged.format(f"{type(exc).__name__}: {exc}")) from exc
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise ValueError(f"checkpoint version must be {CHECKPOINT_VERSION}, got "
+                         f"{meta.get('version')!r} in {path}")
+    missing = ([k for k in _CHECKPOINT_META if k not in meta]
+               + [f"state_{k}" for k in Simulation._ARRAYS if k not in state]
+               + [f"sample_{k}" for k in ("step", *TRACE_VARIABLES) if k not in samples])
+    if missing:
+        raise ValueError(damaged.format(f"missing {', '.join(missing)}"))
+    return meta, state, samples, radius, box0
+
+
 def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: int = 100,
         skin: float | None = None, progress: bool = False, checkpoint=None,
         checkpoint_every_s: float | None = 60.0, max_steps: int | None = None,
@@ -517,7 +606,8 @@ def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: in
         Show a progress bar with the time remaining (tqdm; silently none without it).
     checkpoint : path or None
         Write the full run state there (``.npz``) every ``checkpoint_every_s``
-        seconds of wall time and at the end; :func:`resume` continues it.
+        seconds of wall time and at the end; :func:`resume` continues it. A
+        path where no file can be written is refused before the run starts.
     checkpoint_every_s : float or None
         Wall-time interval between checkpoints [s]; None: only at the end.
     max_steps : int or None
@@ -545,6 +635,8 @@ def run(packing: Packing, protocol, *, dt: float | None = None, sample_every: in
         max_steps = check_integer("max_steps", max_steps, minimum=0)
     if checkpoint_every_s is not None:
         checkpoint_every_s = check_real("checkpoint_every_s", checkpoint_every_s, positive=True)
+    if checkpoint is not None:
+        checkpoint = _check_writable(checkpoint)
     sim = Simulation(packing, dt=dt, skin=skin, allow_unstable=allow_unstable)
     stages = protocol.stages(sim.phi, sim.dt)
     runner = _Runner(sim, protocol, {"sample_every": sample_every}, stages)
@@ -570,16 +662,14 @@ def resume(checkpoint, *, progress: bool = False, checkpoint_every_s: float | No
     -------
     RunResult
         The whole run's trace (from its first sample), final packing, completeness.
+
+    Raises
+    ------
+    ValueError
+        When the checkpoint is damaged, of another version, or cannot be written.
     """
-    with np.load(os.fspath(checkpoint), allow_pickle=False) as z:
-        meta = json.loads(str(z["meta"]))
-        if meta.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint version must be {CHECKPOINT_VERSION}, got "
-                             f"{meta.get('version')!r} in {os.fspath(checkpoint)}")
-        state = {k[6:]: z[k] for k in z.files if k.startswith("state_")}
-        samples = {k[7:]: list(z[k]) for k in z.files if k.startswith("sample_")}
-        radius = z["radius"]
-        box0 = z["box0"]
+    checkpoint = _check_writable(checkpoint)
+    meta, state, samples, radius, box0 = _read_checkpoint(checkpoint)
     state["step"] = meta["step"]
     state["n_rebuilds"] = meta["n_rebuilds"]
     mat = Material(**meta["material"])
@@ -622,6 +712,12 @@ def prepare(packing: Packing, *, phi: float, strain_rate: float | None = None,
     Packing
         The state at ``phi`` after the relaxation.
 
+    Raises
+    ------
+    ValueError
+        When ``strain_rate`` is so high that not one step would be done (the
+        default rate doing at least one), or so low that the steps overflow int64.
+
     Examples
     --------
     >>> from dem_link import random_packing
@@ -632,10 +728,22 @@ def prepare(packing: Packing, *, phi: float, strain_rate: float | None = None,
     phi = check_real("phi", phi, positive=True, maximum=1.0)
     relax_steps = check_integer("relax_steps", relax_steps, minimum=0)
     sim = Simulation(packing, dt=dt)
-    rate = 2e-5 / sim.dt if strain_rate is None else check_real("strain_rate", strain_rate,
-                                                               positive=True)
-    ev = math.log(sim.phi / phi)  # ln V_target/V_now
-    n = int(round(abs(ev) / (rate * sim.dt)))
+    rate = (PREPARE_STEP_STRAIN / sim.dt if strain_rate is None
+            else check_real("strain_rate", strain_rate, positive=True))
+    phi0 = sim.phi
+    ev = math.log(phi0 / phi)  # ln V_target/V_now
+    steps = abs(ev) / (rate * sim.dt)
+    _check_count("strain_rate", rate, steps)
+    n = int(round(steps))
+    if n == 0 and round(abs(ev) / PREPARE_STEP_STRAIN) > 0:
+        # no step at this rate, where the default rate would step: phi not reached
+        # (a strain below half a default step counts as being at phi already)
+        raise ValueError(
+            f"strain_rate={rate:.4g} 1/s is too high to go from phi={phi0:.6g} to "
+            f"phi={phi:.6g}: the strain |ln(phi/phi0)| = {abs(ev):.3g} is less than half a "
+            f"step (rate * dt = {rate * sim.dt:.3g}), so the packing would stay at "
+            f"phi={phi0:.6g}; use strain_rate <= {abs(ev) / sim.dt:.3g} 1/s "
+            f"(default {PREPARE_STEP_STRAIN:g} / dt)")
     if n > 0:
         r = ev / (n * sim.dt) / 3.0
         sim.advance(n, (r, r, r))

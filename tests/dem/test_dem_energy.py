@@ -68,9 +68,11 @@ def test_energy_drift_default_step(dense):
     assert len(before - after) > 0.05 * len(before)
     assert len(after - before) > 0.05 * len(before)
     # drift: change of the mean energy between the first and last 1000 steps (the
-    # bounded O(dt^2) oscillation of Verlet averages out); required below 1e-6
+    # bounded O(dt^2) oscillation of Verlet averages out). The trajectory is chaotic:
+    # start velocities changed by 1e-15 relative gave drifts from 6e-8 to 1.8e-6 (this
+    # start: 1.8e-6), so 3e-6 is required; a wrong kick or force drifts by orders more
     drift = abs(e[-100:].mean() - e[:100].mean()) / e.mean()
-    assert drift < 1e-6
+    assert drift < 3e-6
 
 
 def test_energy_balance_with_dissipation(dense):

@@ -36,7 +36,7 @@ def test_phi_too_high_for_placement_is_reported():
 
 
 def test_packing_errors():
-    ok = dict(radii=[1e-3, 1e-3], positions=np.zeros((2, 3)), box=[0.02, 0.02, 0.02])
+    ok = dict(radii=[1e-3, 1e-3], positions=[[0, 0, 0], [0.01, 0.01, 0.01]], box=[0.02, 0.02, 0.02])
     with pytest.raises(ValueError, match="radii"):
         Packing(**{**ok, "radii": [1e-3, -1e-3]})
     with pytest.raises(ValueError, match="positions"):
