@@ -143,7 +143,7 @@ def energy_observables(scene, ls, mean, var) -> dict:
         if np.isinf(energy_var).any():
             warnings.warn(f"energy_var exceeds the float range at {int(np.isinf(energy_var).sum())} samples and is "
                           "inf there (the energies span about 1e154 or more); density_var, in units of the "
-                          "landscape's span, stays finite", RuntimeWarning, stacklevel=4)
+                          "landscape's span, stays finite", RuntimeWarning, stacklevel=5)
     if "density" in scene.observables:
         data["density"] = (("tap",), ls.density(mean * s))
         data["density_var"] = (("tap",), var / ((ls.v_mean - ls.v_min) / s) ** 2)

@@ -232,7 +232,8 @@ def test_huge_energies_stay_finite():
         assert np.all((left >= 0) & (left <= 0.5) & (right >= 0) & (right <= 0.5))  # acceptance in [0, 1]
         scene = _scene(ls, taps=10**9, temperature=temperature, samples=[0, 5, 100, 10**9],
                        observables=["energy", "density", "occupation"], walkers=1)
-        ds = montecarlo.run(scene, engine="exact")
+        with pytest.warns(RuntimeWarning, match="energy_var exceeds the float range"):  # the spread is ~1e300
+            ds = montecarlo.run(scene, engine="exact")
         for name in ("energy", "density", "density_var", "occupation"):
             assert np.all(np.isfinite(ds[name].values)), (temperature, name)
         assert np.all((ds.density.values > -1e-9) & (ds.density.values < 1 + 1e-9))

@@ -146,8 +146,8 @@ def test_same_result_however_chunked(monkeypatch, engine, steps_per_tap, quench)
         return montecarlo.run(scene, engine=engine)
 
     whole = small()
-    # one step of the walkers per kernel call: a quenched tap runs its steps in pieces
-    monkeypatch.setattr(montecarlo._sampling, "CHUNK_WALKER_STEPS", 1)
+    # three steps of the 1000 walkers per kernel call: a tap of 7 steps runs in pieces
+    monkeypatch.setattr(montecarlo._sampling, "CHUNK_WALKER_STEPS", 3000)
     xr.testing.assert_identical(whole, small())
 
 
