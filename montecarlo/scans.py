@@ -20,7 +20,6 @@ import json
 import logging
 import multiprocessing
 import os
-import secrets
 import socket
 import sys
 import tempfile
@@ -35,6 +34,7 @@ import xarray as xr
 
 from landscape import __version__
 from _mesocompaction.checks import check_integer, check_real
+from _mesocompaction.files import atomic_path
 from _mesocompaction.progress import progress_bar
 from _mesocompaction.seeding import point_seed
 
@@ -207,11 +207,6 @@ def _checksum(ds: xr.Dataset) -> str:
     return digest.hexdigest()
 
 
-def _temporary(path: Path) -> Path:
-    """A name beside ``path`` that no other writer uses (this process's id and a random part)."""
-    return path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-
-
 class _Store:
     """Finished points as NetCDF files in ``<store>.parts/``, one per point, written
     atomically; the combined Dataset goes to ``<store>`` at the end.
@@ -245,7 +240,7 @@ class _Store:
         self._check_usable()
         self._lock = self._take_lock()
         try:
-            for stale in self.parts.glob("*.tmp"):  # left by a killed writer: under the lock none is being written
+            for stale in self.parts.glob(".*.tmp*"):  # left by a killed writer: under the lock none is being written
                 stale.unlink()
             self._check_identity()
         except BaseException:
@@ -324,9 +319,8 @@ class _Store:
                              f"missing: written by an older version); give another store path, or delete "
                              f"{self.parts} to compute its points again")
         else:
-            tmp = _temporary(record)
-            tmp.write_text(json.dumps(mine, indent=1))
-            os.replace(tmp, record)
+            with atomic_path(record) as tmp:
+                tmp.write_text(json.dumps(mine, indent=1))
 
     def _file(self, point: dict) -> Path:
         return self.parts / (hashlib.sha256(json.dumps(point, sort_keys=True).encode()).hexdigest()[:24] + ".nc")
@@ -360,19 +354,16 @@ class _Store:
 
     def save(self, point: dict, ds: xr.Dataset):
         """Write ``point``'s Dataset with its checksum, atomically: a part file is always complete."""
-        path = self._file(point)
-        tmp = _temporary(path)
-        ds.assign_attrs(scan_identity=self.identity).to_netcdf(tmp)
-        with xr.open_dataset(tmp) as back:  # the checksum of what a load reads back, decoded
-            checksum = _checksum(back.load())
-        xr.Dataset(attrs={_CHECKSUM: checksum}).to_netcdf(tmp, mode="a")
-        os.replace(tmp, path)
+        with atomic_path(self._file(point)) as tmp:
+            ds.assign_attrs(scan_identity=self.identity).to_netcdf(tmp)
+            with xr.open_dataset(tmp) as back:  # the checksum of what a load reads back, decoded
+                checksum = _checksum(back.load())
+            xr.Dataset(attrs={_CHECKSUM: checksum}).to_netcdf(tmp, mode="a")
 
     def finish(self, ds: xr.Dataset):
         """Write the combined Dataset to the store, atomically."""
-        tmp = self.path.with_name(self.path.name + ".tmp")  # one name is enough: the lock makes it this scan's
-        ds.to_netcdf(tmp)
-        os.replace(tmp, self.path)
+        with atomic_path(self.path) as tmp:
+            ds.to_netcdf(tmp)
 
 
 def _canonical_grid(scene, grid: dict) -> dict:

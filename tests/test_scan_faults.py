@@ -107,7 +107,7 @@ def test_a_store_in_use_is_refused_and_a_killed_holder_does_not_block_a_rerun(tm
         holder.send_signal(signal.SIGKILL)  # as the out-of-memory killer does: no cleanup runs
         holder.wait()
     parts = store.with_name(store.name + ".parts")
-    (parts / "0123456789abcdef01234567.nc.999.0badf00d.tmp").write_bytes(b"half a part")  # as a kill mid-write leaves
+    (parts / ".0123456789abcdef01234567.nc.0badf00d.tmp.nc").write_bytes(b"half a part")  # as a kill mid-write leaves
     computed = []
     real = scans._compute_point
 
@@ -120,7 +120,7 @@ def test_a_store_in_use_is_refused_and_a_killed_holder_does_not_block_a_rerun(tm
     assert computed == [1.5, 2.0]  # the killed scan's two points were kept
     with xr.open_dataset(store) as back:
         assert_bit_identical(back.load(), fresh)
-    assert not list(parts.glob("*.tmp"))  # the stale temporary file is gone
+    assert not list(parts.glob(".*.tmp*"))  # the stale temporary file is gone
 
 
 @pytest.mark.parametrize("other", [{"scene": SCENE.replace(walkers=301)}, {"engine": "rg"}])
