@@ -37,6 +37,9 @@ def main(argv=None) -> int:
     except (ValueError, TypeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # the run itself stopped (a blow-up, a box that became too small)
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -65,3 +65,11 @@ def test_tiny_job_writes_both_files(tmp_path, capsys):
     with xr.open_dataset(tmp_path / "dem_history.nc") as f:
         assert "phi_J" in f
     assert "wrote" in capsys.readouterr().out
+
+
+def test_a_run_that_stops_gives_one_error_line(tmp_path, capsys):
+    # 20 spheres make a box smaller than twice the neighbour cutoff once compressed: the
+    # run stops with a RuntimeError, which the command line reports in one line (exit 1)
+    code = main(["--n-spheres", "20", "--cycles", "1", "--quiet", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 1 and err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err
