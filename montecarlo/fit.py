@@ -22,7 +22,7 @@ over ``dim``, and ``chi_square``, ``reduced_chi_square``, ``degrees_of_freedom``
 - the optimiser failed, or left parameters undetermined (a non-finite or
   singular covariance): every number of that point is NaN;
 - a free parameter sits at a bound (within :data:`BOUND_RTOL`, see
-  :func:`fit_law`), or its standard error exceeds :data:`HUGE_RELATIVE_STDERR`
+  :func:`fit_law`), or its standard error exceeds the width of its bounds or :data:`HUGE_RELATIVE_STDERR`
   times its magnitude: the fit is kept (finite values, errors and chi-square:
   the best fit within the bounds) but is not one the data chose.
 
@@ -61,8 +61,8 @@ logger = logging.getLogger(__name__)
 #: iterates strictly inside the bounds, so a pinned parameter ends within about 1e-8 (relative).
 BOUND_RTOL = 1e-6
 
-#: A free parameter whose standard error exceeds this many times its magnitude is not
-#: determined by the data. Large enough that a well-measured parameter whose true value
+#: A free parameter whose standard error exceeds this many times its magnitude, or the
+#: width of its bounds, is not determined by the data. Large enough that a well-measured parameter whose true value
 #: is 0 is flagged only when its estimate falls within 1e-3 standard errors of 0 (about
 #: one fit in a thousand).
 HUGE_RELATIVE_STDERR = 1e3
@@ -276,7 +276,8 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
         optimiser failed or left parameters undetermined (all numbers NaN), or
         where a free parameter sits at a bound (``|value - bound| <= BOUND_RTOL *
         max(|bound|, |start|)``) or has a standard error above
-        ``HUGE_RELATIVE_STDERR * |value|`` (the fit is kept, finite); ``reason`` is
+        ``HUGE_RELATIVE_STDERR * |value|`` or wider than its bounds (the fit is
+        kept, finite); ``reason`` is
         ``""`` where converged. ``r_squared`` is NaN where the data along ``dim`` are
         constant (R^2 is then undefined); ``chi_square`` is finite wherever a fit
         was kept.
@@ -351,6 +352,9 @@ def _doubts(names, value, stderr, start, lower, upper) -> str:
                 doubts.append(f"{name} at its {side} bound {bound}")
         if se > HUGE_RELATIVE_STDERR * abs(x):
             doubts.append(f"{name} undetermined (stderr {se:.3g} > {HUGE_RELATIVE_STDERR:g} |value|, value {x:.3g})")
+        elif np.isfinite(hi - lo) and se > hi - lo:  # the data allow anything the bounds allow
+            doubts.append(f"{name} undetermined (stderr {se:.3g} wider than its bounds {lo:g}..{hi:g}, "
+                          f"value {x:.3g})")
     return "; ".join(doubts)
 
 

@@ -148,6 +148,11 @@ def test_doubt_rules_at_a_bound_and_huge_stderr():
     assert doubts(value=np.array([4e-4, 1.0]), stderr=np.array([1e-4, 1.0]), start=np.array([300.0, 1.0]), **args) == ""
     assert doubts(value=np.array([10.0, 1e-3]), stderr=np.array([1.0, 1.1]), start=np.array([300.0, 1.0]), **args) \
         == "b undetermined (stderr 1.1 > 1000 |value|, value 0.001)"
+    # the shipped DEM reference's free KWW fit at phi_max = 0.8: beta = 4.73 +- 2250 within bounds 0.02..5
+    bounded = dict(names=["beta"], lower=np.array([0.02]), upper=np.array([5.0]))
+    assert doubts(value=np.array([4.73]), stderr=np.array([2250.0]), start=np.array([1.0]), **bounded) \
+        == "beta undetermined (stderr 2.25e+03 wider than its bounds 0.02..5, value 4.73)"
+    assert doubts(value=np.array([4.73]), stderr=np.array([2.0]), start=np.array([1.0]), **bounded) == ""
 
 
 def test_fixed_parameters_stay_at_their_value_with_zero_stderr():
