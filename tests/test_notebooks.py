@@ -1,6 +1,5 @@
 """The users' journeys in notebooks/ execute without error (at small sizes)."""
 
-import os
 from pathlib import Path
 
 import pytest
