@@ -23,6 +23,7 @@ import numpy as np
 import xarray as xr
 
 from _mesocompaction.checks import check_integer, check_real
+from _mesocompaction.files import atomic_path
 from _mesocompaction.progress import progress_bar
 from _mesocompaction.provenance import provenance
 
@@ -518,11 +519,9 @@ class _Runner:
                 "config": self.config,
                 "stages": [[list(s.rates), s.n_steps, s.cycle, s.kind]
                            for s in self.stages]}
-        path = os.fspath(path)
-        tmp = path + ".tmp.npz"
-        np.savez(tmp, meta=np.array(json.dumps(meta)), radius=sim.radius,
-                 box0=self.box0, **arrays)
-        os.replace(tmp, path)
+        # through an open file: np.savez would add ".npz" to a name that lacks it
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), radius=sim.radius, box0=self.box0, **arrays)
 
 
 def _check_writable(path) -> str:
