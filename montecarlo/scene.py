@@ -131,7 +131,11 @@ class Scene:
     def _check_observables(observables):
         if isinstance(observables, str):
             observables = (observables,)
-        observables = tuple(observables)
+        try:
+            observables = tuple(observables)
+        except TypeError:  # a number: say which field, not "object is not iterable"
+            raise TypeError(f"observables must be a name or a list of names, got {observables!r} "
+                            f"({type(observables).__name__})") from None
         valid = ", ".join(repr(o) for o in OBSERVABLES)
         for o in observables:
             if o not in OBSERVABLES:

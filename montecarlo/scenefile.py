@@ -104,10 +104,6 @@ def load_scene_file(path) -> tuple[Scene, dict]:
     except TypeError as exc:
         raise ValueError(f"[protocol] {exc}") from None
     fields = {k: doc[k] for k in ("walkers", "start", "observables", "samples", "seed", "realizations") if k in doc}
-    # Scene iterates over observables: a number would fail with a message that names no field.
-    if not isinstance(fields.get("observables", ()), (str, list, tuple)):
-        raise TypeError(f"observables must be a name or a list of names, got {fields['observables']!r} "
-                        f"({type(fields['observables']).__name__})")
     scene = Scene(landscape=ls, protocol=protocol, **fields)
     engine = doc.get("engine", "metropolis")
     if engine not in ENGINE_CHOICES:

@@ -120,3 +120,8 @@ def test_replace_validates_again():
     assert scene().replace(walkers=20).walkers == 20
     with pytest.raises(ValueError, match="walkers must be >= 1"):
         scene().replace(walkers=0)
+
+
+def test_observables_that_are_not_a_list_are_refused_by_name():
+    with pytest.raises(TypeError, match=r"observables must be a name or a list of names, got 5 \(int\)"):
+        scene(observables=5)
