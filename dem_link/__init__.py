@@ -12,9 +12,9 @@ from .material import SAFETY_FACTOR, Material
 from .packing import Packing, random_packing, sphere_volume, volume_fraction
 from .protocols import CyclicCompression, DeviatoricShear, DiagonalStrain, Stage
 from .simulation import BlowUpError, RunResult, Simulation, prepare, resume, run
-from .jamming import (P_STAR_THRESHOLD, cyclic_history, fit_shear_law, shear_jamming_series,
-                      fit_stretched_exponential, jamming_points, shear_jamming_strain,
-                      shear_law)
+from .jamming import (P_STAR_THRESHOLD, cyclic_histories, cyclic_history, fit_shear_law,
+                      shear_jamming_series, fit_stretched_exponential, jamming_points,
+                      shear_jamming_strain, shear_law)
 from .reference import load_reference, save_reference
 
 __all__ = [
@@ -22,6 +22,7 @@ __all__ = [
     "CyclicCompression", "DeviatoricShear", "DiagonalStrain", "Stage",
     "Simulation", "run", "resume", "prepare", "RunResult", "BlowUpError",
     "P_STAR_THRESHOLD", "jamming_points", "shear_jamming_strain", "cyclic_history",
+    "cyclic_histories",
     "fit_stretched_exponential", "fit_shear_law", "shear_law",
     "shear_jamming_series",
     "load_reference", "save_reference",

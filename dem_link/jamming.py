@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import numbers
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
@@ -31,7 +32,7 @@ from montecarlo.fit import Law, fit_law, kww
 
 from .packing import Packing
 from .protocols import STAGE_UNLOAD, CyclicCompression
-from .simulation import run
+from .simulation import _read_checkpoint, resume, run
 
 log = logging.getLogger(__name__)
 
@@ -138,6 +139,20 @@ def shear_jamming_strain(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHO
     return _crossing_up(trace["eps_d"].values, trace["p_star"].values, threshold)
 
 
+def _resumed(checkpoint: str, packing: Packing, protocol: CyclicCompression, *,
+             progress: bool):
+    """The run of the file ``checkpoint``, continued; refused if not ``protocol`` on ``packing``."""
+    meta, _, _, radius, _ = _read_checkpoint(checkpoint)
+    found = (meta["protocol"], meta["seed_entropy"], len(radius))
+    wanted = (protocol.to_dict(), packing.seed_entropy, packing.n_spheres)
+    if json.loads(json.dumps(found)) != json.loads(json.dumps(wanted)):
+        raise ValueError(f"checkpoint {checkpoint} holds another run (protocol, seed, "
+                         f"n_spheres) {found}, not {wanted}: delete it or change "
+                         "checkpoint_prefix")
+    log.info("continuing the checkpointed run %s", checkpoint)
+    return resume(checkpoint, progress=progress)
+
+
 def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
                    strain_rate: float, unload_strain_rate: float | None = None,
                    sample_every: int = 100, dt: float | None = None,
@@ -171,7 +186,10 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
     progress : bool
         Show a progress bar.
     checkpoint_prefix : str or None
-        Checkpoint each amplitude's run to ``<prefix>_<phi_max>.npz``.
+        Checkpoint each amplitude's run to ``<prefix>_<phi_max>.npz``. A checkpoint
+        already there of the same run (protocol, start's seed and sphere count) is
+        continued by :func:`dem_link.resume`, bit for bit, so an interrupted call
+        loses nothing when called again (a finished run is read at once).
 
     Returns
     -------
@@ -179,6 +197,11 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
         Over (``phi_max``, ``cycle``), the variables of :func:`jamming_points`.
     traces : dict
         Maps each phi_max to its trace Dataset.
+
+    Raises
+    ------
+    ValueError
+        When a checkpoint at ``checkpoint_prefix`` belongs to another run.
     """
     amps = np.atleast_1d(np.asarray(phi_max, dtype=float))
     hists, traces = [], {}
@@ -187,8 +210,11 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
                                   strain_rate=strain_rate,
                                   unload_strain_rate=unload_strain_rate)
         ck = None if checkpoint_prefix is None else f"{checkpoint_prefix}_{a:.4f}.npz"
-        res = run(packing, proto, dt=dt, sample_every=sample_every, progress=progress,
-                  checkpoint=ck)
+        if ck is not None and Path(ck).exists():
+            res = _resumed(ck, packing, proto, progress=progress)
+        else:
+            res = run(packing, proto, dt=dt, sample_every=sample_every, progress=progress,
+                      checkpoint=ck)
         traces[float(a)] = res.trace
         hists.append(jamming_points(res.trace, threshold=threshold))
     hist = xr.concat(hists, dim=xr.DataArray(amps, dims="phi_max"), combine_attrs="override")
@@ -200,6 +226,101 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
         "DEM jamming-point history", "dem_link.cyclic_history",
         seed_entropy=packing.seed_entropy, n_spheres=packing.n_spheres, threshold=threshold,
         parameters=json.dumps(params)))
+    return hist, traces
+
+
+def cyclic_histories(packings, *, phi_min: float, phi_max, cycles: int,
+                     strain_rate: float, unload_strain_rate: float | None = None,
+                     sample_every: int = 100, dt: float | None = None,
+                     threshold: float = P_STAR_THRESHOLD, progress: bool = False,
+                     checkpoint_prefix=None) -> tuple[xr.Dataset, list]:
+    """Jamming-point histories of independent packings, with their mean and standard error.
+
+    :func:`cyclic_history` of every packing in turn (every amplitude of packing k
+    starts from ``packings[k]``), concatenated over a ``packing`` dimension.
+
+    Parameters
+    ----------
+    packings : sequence of Packing
+        Independent starts (e.g. of different seeds), all of the same number of
+        spheres, each below every ``phi_max``.
+    phi_min, phi_max, cycles, strain_rate, unload_strain_rate, sample_every, dt, threshold, progress
+        As for :func:`cyclic_history`.
+    checkpoint_prefix : str or None
+        Checkpoint (and continue) the runs of packing k as ``<prefix>_p<k>``
+        in :func:`cyclic_history`.
+
+    Returns
+    -------
+    history : xarray.Dataset
+        The variables of :func:`jamming_points` over (``phi_max``, ``packing``,
+        ``cycle``), ``packing`` = 0, 1, ... with the coordinate ``seed_entropy``;
+        and over (``phi_max``, ``cycle``) ``phi_J_mean``, ``phi_J_stderr``,
+        ``coordination_J_mean`` and ``coordination_J_stderr`` [1]: the mean over the
+        packings and its standard error, the sample standard deviation (ddof = 1)
+        over sqrt(number of packings); NaN where a packing has NaN, and the
+        stderr of one packing. The attr ``parameters`` is that of packing 0 with
+        ``dt`` and ``skin`` listed per packing.
+    traces : list of dict
+        For each packing, :func:`cyclic_history`'s map of phi_max to trace.
+
+    Raises
+    ------
+    ValueError
+        When ``packings`` is empty, holds something else than a Packing, or packings
+        of different sizes.
+
+    Examples
+    --------
+    >>> from dem_link import random_packing
+    >>> starts = [random_packing(n_spheres=64, phi=0.5, seed=s) for s in (1, 2)]
+    >>> hist, traces = cyclic_histories(starts, phi_min=0.5, phi_max=0.56, cycles=1,
+    ...                                 strain_rate=2e4)  # doctest: +SKIP
+    >>> hist["phi_J"].dims, hist["phi_J_stderr"].dims  # doctest: +SKIP
+    (('phi_max', 'packing', 'cycle'), ('phi_max', 'cycle'))
+    """
+    packings = list(packings)
+    if not packings:
+        raise ValueError("packings must hold at least one Packing, got none")
+    bad = [type(p).__name__ for p in packings if not isinstance(p, Packing)]
+    if bad:
+        raise ValueError(f"packings must all be Packing objects, got {bad}")
+    sizes = sorted({p.n_spheres for p in packings})
+    if len(sizes) > 1:
+        raise ValueError(f"packings must all have the same number of spheres, got {sizes}")
+    hists, traces = [], []
+    for k, p in enumerate(packings):
+        h, t = cyclic_history(
+            p, phi_min=phi_min, phi_max=phi_max, cycles=cycles, strain_rate=strain_rate,
+            unload_strain_rate=unload_strain_rate, sample_every=sample_every, dt=dt,
+            threshold=threshold, progress=progress,
+            checkpoint_prefix=(None if checkpoint_prefix is None
+                               else f"{checkpoint_prefix}_p{k}"))
+        hists.append(h)
+        traces.append(t)
+    n = len(packings)
+    hist = xr.concat(hists, dim="packing", combine_attrs="override")
+    hist = hist.transpose("phi_max", "packing", "cycle")
+    hist = hist.assign_coords(
+        packing=("packing", np.arange(n), {"units": "1", "long_name": "packing index"}),
+        seed_entropy=("packing", [p.seed_entropy for p in packings],
+                      {"units": "1", "long_name": "seed of the packing's random start"}))
+    for name in ("phi_J", "coordination_J"):
+        long_name = hist[name].attrs["long_name"]
+        hist[f"{name}_mean"] = hist[name].mean("packing", skipna=False).assign_attrs(
+            units="1", long_name=f"mean over the {n} packings of the {long_name}")
+        std = (hist[name].std("packing", ddof=1, skipna=False) if n > 1
+               else xr.full_like(hist[f"{name}_mean"], np.nan))
+        hist[f"{name}_stderr"] = (std / np.sqrt(n)).assign_attrs(
+            units="1", long_name=f"standard error of {name}_mean: sample standard deviation "
+                                 f"over the packings (ddof = 1) / sqrt({n})")
+    params = json.loads(hists[0].attrs["parameters"])
+    for key in ("dt", "skin"):
+        params[key] = [json.loads(h.attrs["parameters"])[key] for h in hists]
+    hist.attrs = provenance(
+        "DEM jamming-point histories of independent packings", "dem_link.cyclic_histories",
+        seed_entropy=json.dumps([p.seed_entropy for p in packings]), n_spheres=sizes[0],
+        threshold=threshold, parameters=json.dumps(params))
     return hist, traces
 
 
