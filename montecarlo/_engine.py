@@ -11,6 +11,9 @@ from ._random import draw_uniform_sites, seed_walkers
 
 #: Observables computed from the walkers' recorded (unwrapped) positions.
 POSITION_OBSERVABLES = ("positions", "msd", "mad", "two_time", "occupation")
+#: Observables of the renormalised valleys the walkers occupy, also from their recorded
+#: positions (``rg.valley_observables``).
+VALLEY_OBSERVABLES = ("valley_overlap", "valleys")
 
 
 class Engine:
@@ -67,14 +70,17 @@ def initial_state(scene, key):
 
 
 def keeps_positions(scene) -> bool:
-    return any(o in scene.observables for o in POSITION_OBSERVABLES)
+    return any(o in scene.observables for o in POSITION_OBSERVABLES + VALLEY_OBSERVABLES)
 
 
 def position_memory(scene) -> int:
     """Peak bytes of ``position_observables`` beyond the recorded positions: the sites
     (a copy on a ring), then the largest of what each observable builds in turn (a
     displacement and its square, the same per row of a two-time table with a mask, or
-    the per-sample counts of the occupation and their stack)."""
+    the per-sample counts of the occupation and their stack), or what the valley
+    observables build beside the decimation (``decimation_memory``, held by the
+    engine): the extrema's masks and indices and one scale's valleys, and per walker
+    and sample the depth and the barrier, or two valley labels and their comparison."""
     w, s, n = scene.walkers, len(scene.sample_taps), scene.n_sites
     obs = scene.observables
     sites = 8 * w * s if scene.landscape.boundary == "periodic" else 0
@@ -85,7 +91,17 @@ def position_memory(scene) -> int:
         parts.append(2 * 8 * w * s + w * s + 2 * 8 * s * s)
     if "occupation" in obs:
         parts.append(2 * 8 * s * n)
+    if any(o in obs for o in VALLEY_OBSERVABLES):
+        extrema = (2 * 8 + 2 + 3 * 8) * n * 2 // 3  # at most 2 in 3 sites are extrema
+        per_walker = 2 * 8 * w * s * ("valleys" in obs) + (2 * 8 + 1) * w * ("valley_overlap" in obs)
+        parts.append(extrema + per_walker + 8 * s * s)
     return sites + max(parts)
+
+
+def decimation_memory(scene) -> int:
+    """Bytes of the RG's decimation of the scene's landscape: 35 per site between walls,
+    where one pass suffices; 61 on a ring, with its heap."""
+    return (61 if scene.landscape.boundary == "periodic" else 35) * scene.n_sites
 
 
 def sites_of(unwrapped, n: int, periodic: bool):

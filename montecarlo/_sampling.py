@@ -7,8 +7,9 @@ import numpy as np
 
 from _mesocompaction.progress import progress_bar
 
-from ._engine import (POSITION_OBSERVABLES, Engine, energy_observables, initial_state, keeps_positions,
-                      position_memory, position_observables)
+from . import rg
+from ._engine import (POSITION_OBSERVABLES, VALLEY_OBSERVABLES, Engine, decimation_memory, energy_observables,
+                      initial_state, keeps_positions, position_memory, position_observables)
 from ._sampling_kernels import BLOCK
 from .results import merge_blocks
 from .schedules import kernel_calls, segments
@@ -32,7 +33,7 @@ class Sampler(Engine):
     """A sampling engine: per-walker streams, per-stage tables, kernels that advance the
     walkers through segments and record at the samples."""
 
-    observables = ("energy", "density") + POSITION_OBSERVABLES
+    observables = ("energy", "density") + POSITION_OBSERVABLES + VALLEY_OBSERVABLES
     #: Bytes per site of the per-stage tables.
     table_bytes_per_site = 0
     #: Bytes per walker beyond the shared state (position, start, winding, stream).
@@ -53,9 +54,12 @@ class Sampler(Engine):
 
     def memory(self, scene) -> int:
         """The walkers' state, the tables, the accumulators, the recorded positions and
-        what the observables build from them (counted allocation by allocation)."""
+        what the observables build from them, and the decimation the valley observables
+        need (counted allocation by allocation)."""
         w, s, n = scene.walkers, len(scene.sample_taps), scene.n_sites
         total = w * (8 + 8 + 8 + 32 + self.extra_bytes_per_walker) + self.table_bytes_per_site * n
+        if any(o in scene.observables for o in VALLEY_OBSERVABLES):
+            total += decimation_memory(scene)
         total += 2 * 8 * -(-w // BLOCK) * s
         if keeps_positions(scene):
             total += 8 * w * s + position_memory(scene)
@@ -68,6 +72,8 @@ class Sampler(Engine):
         mean_acc = np.zeros((n_blocks, n_samples))
         m2_acc = np.zeros((n_blocks, n_samples))
         keep = keeps_positions(scene)
+        valleys = any(o in scene.observables for o in VALLEY_OBSERVABLES)
+        decimation = rg.decimate(ls) if valleys else None  # first: a landscape it refuses fails before any work
         positions_out = np.empty((n_samples if keep else 0, scene.walkers), dtype=np.int64)
         scale = ls.energy_scale
         positions, state = initial_state(scene, key)
@@ -87,6 +93,11 @@ class Sampler(Engine):
         counts = np.full(n_blocks, BLOCK)
         counts[-1] = scene.walkers - BLOCK * (n_blocks - 1)
         data = energy_observables(scene, ls, *merge_blocks(mean_acc, m2_acc, counts))
+        attrs = {}
         if keep:
             data.update(position_observables(scene, start, positions_out, periodic))
-        return data, sample_steps, {}
+        if valleys:  # at the RG's default t0: the samplers have no option for it
+            valley_data, attrs = rg.valley_observables(scene, ls, positions_out, sample_steps,
+                                                       decimation=decimation)
+            data.update(valley_data)
+        return data, sample_steps, attrs

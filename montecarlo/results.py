@@ -26,6 +26,15 @@ VARIABLE_ATTRS = {
     "two_time_msd": {"units": "site^2", "long_name": "mean squared displacement between taps tap_w and tap"},
     "two_time_overlap": {"units": "1", "long_name": "fraction of walkers on the same site at taps tap_w and tap"},
     "occupation": {"units": "1", "long_name": "number of walkers on each site"},
+    "valley_overlap": {"units": "1", "long_name": "fraction of walkers still in their tap_w valley at tap",
+                       "formula": ("Pi(h) = h^-2 [5/3 - (2/3) exp(-(h - 1))], h = Gamma(tap) / Gamma(tap_w) "
+                                   "(Fisher, Le Doussal, Monthus, PRE 59, 4795 (1999); asymptotic, "
+                                   "Gamma >> step, T); NaN for tap < tap_w")},
+    "valley_scale": {"units": ENERGY_UNITS, "long_name": "RG scale Gamma = T ln(t / t0) of the valleys"},
+    "valley_depth": {"units": ENERGY_UNITS, "long_name": "v_mean minus the bottom energy of the walker's valley"},
+    "valley_barrier": {"units": ENERGY_UNITS, "long_name": "escape barrier of the walker's valley"},
+    "valley_depth_mean": {"units": ENERGY_UNITS, "long_name": "mean over the walkers of valley_depth"},
+    "valley_barrier_mean": {"units": ENERGY_UNITS, "long_name": "mean over the walkers of valley_barrier"},
     "tap_w": {"units": "1", "long_name": "earlier (waiting) tap of a two-time observable"},
     "site": {"units": "1", "long_name": "site index"},
     "stage": {"units": "1", "long_name": "protocol stage of the sample"},

@@ -12,7 +12,9 @@ from landscape import Landscape, Recipe
 from _mesocompaction.checks import check_integer
 from _mesocompaction.seeding import as_seed_sequence, seed_entropy
 
+from ._engine import VALLEY_OBSERVABLES
 from .protocols import Tapping
+from .rg import flat_bond
 from .schedules import sample_taps
 
 __all__ = ["Scene", "OBSERVABLES"]
@@ -26,6 +28,8 @@ OBSERVABLES = {
     "mad": ("mad",),
     "two_time": ("two_time_msd", "two_time_overlap"),
     "occupation": ("occupation",),
+    "valley_overlap": ("valley_overlap", "valley_scale"),
+    "valleys": ("valley_depth", "valley_barrier", "valley_depth_mean", "valley_barrier_mean", "valley_scale"),
 }
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Scene:
@@ -50,7 +54,17 @@ class Scene:
         mean absolute displacement from the start, unwrapped on a ring),
         "two_time" (between every pair of samples: mean squared displacement
         and the overlap, the fraction of walkers on the same site at both),
-        "occupation" (walkers per site). Only these are computed.
+        "occupation" (walkers per site), and of the renormalised valleys at the
+        scale Gamma = T ln(t / t0) of each sample (t its steps, ln t0 =
+        ``rg.DEFAULT_LOG_T0`` or engine "rg"'s ``log_t0``, recorded as the attr
+        ``valley_log_t0``; see ``rg.valley_observables``): "valley_overlap" (between
+        every pair of samples, the fraction of walkers still in the valley of the
+        earlier one) and "valleys" (per walker the depth and barrier of its valley,
+        and their means). Only these are computed. The valley observables need one
+        temperature stage (a Tapping protocol: the scale is ambiguous across
+        stages) and no equal neighbouring energies (the valleys' extrema are
+        undefined there; a recipe's realizations are checked when each is run,
+        before its walkers move).
     samples : int, sequence of int or None
         An int n: n distinct log-spaced taps including 0 and the last; a
         sequence: those taps (0 = the initial state); None: the protocol's
@@ -101,6 +115,7 @@ class Scene:
         object.__setattr__(self, "observables", self._check_observables(self.observables))
         if isinstance(self.landscape, Landscape) and self.landscape.is_flat and "density" in self.observables:
             raise ValueError("observables: 'density' is undefined on a flat landscape (v_mean == v_min)")
+        self._check_valleys()
         object.__setattr__(self, "_sample_taps", sample_taps(self.samples, self.protocol.total_taps,
                                                                self.protocol.default_samples()))
         object.__setattr__(self, "seed", as_seed_sequence(self.seed))
@@ -143,6 +158,21 @@ class Scene:
         if not observables:
             raise ValueError(f"observables must name at least one of {valid}")
         return tuple(dict.fromkeys(observables))
+
+    def _check_valleys(self):
+        asked = [o for o in self.observables if o in VALLEY_OBSERVABLES]
+        if not asked:
+            return
+        stages = self.protocol.stages()
+        if len(stages) != 1:
+            raise ValueError(f"observables: {asked[0]!r} needs a protocol with one temperature stage (Tapping), "
+                             f"got {len(stages)} stages: its valleys are at the scale Gamma = T ln(t / t0), "
+                             f"which has no single T across stages")
+        if isinstance(self.landscape, Landscape):
+            flat = flat_bond(self.landscape)
+            if flat is not None:
+                raise ValueError(f"observables: {asked[0]!r} needs a landscape with no equal neighbouring "
+                                 f"energies (the extrema bounding its valleys are undefined there); {flat}")
 
     @property
     def sample_taps(self) -> tuple[int, ...]:

@@ -230,3 +230,47 @@ def rg_decimation(energy, boundary):
             del sites[k]
             del order[k]
     return out
+
+
+def rg_valleys(energy, boundary, gamma, positions):
+    """The Gamma-valley holding each unwrapped position, by walking: the surviving
+    maxima are those of ``rg_decimation`` that no decimation below ``gamma`` removed;
+    from a position, walk left to the first surviving maximum at or before it and
+    right to the first after it (a wall stops a walk; a ring wraps).
+
+    Returns a list, per position, of (left, right, bottom energy, barrier): the
+    unwrapped positions of the bounding maxima, None for a wall (the valley is
+    ``left <= x < right``); the lowest energy in the valley; the lower bounding
+    maximum minus that energy (a wall is infinitely high).
+    """
+    n = len(energy)
+    periodic = boundary == "periodic"
+
+    def neighbours(x):
+        if periodic:
+            return energy[(x - 1) % n], energy[(x + 1) % n]
+        return (energy[x - 1] if x > 0 else math.inf), (energy[x + 1] if x < n - 1 else math.inf)
+
+    maxima = {x for x in range(n) if energy[x] > max(neighbours(x))}
+    for g, _, removed_max, _, _ in rg_decimation(energy, boundary):
+        if g < gamma:
+            maxima.discard(removed_max)
+
+    def is_boundary(x):  # a surviving maximum, or beyond a wall
+        return x % n in maxima if periodic else (x < 0 or x >= n or x in maxima)
+
+    out = []
+    for position in positions:
+        left, right = position, position + 1
+        while not is_boundary(left):
+            left -= 1
+        while not is_boundary(right):
+            right += 1
+        inside = [energy[x % n] for x in range(left, right) if periodic or 0 <= x < n]
+        tops = [energy[x % n] for x in (left, right) if periodic or 0 <= x < n]
+        bottom = min(inside)
+        barrier = (min(tops) if tops else math.inf) - bottom
+        if not periodic:
+            left, right = (left if left >= 0 else None), (right if right < n else None)
+        out.append((left, right, bottom, barrier))
+    return out

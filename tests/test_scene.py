@@ -50,7 +50,8 @@ def test_bad_tapping(kwargs, error, words):
         ({"start": np.full(10, 200)}, ValueError, r"sites in 0..99, got \[200"),
         ({"start": np.full(10, 0.5)}, TypeError, "start must be"),
         ({"observables": ("density", "pressure")}, ValueError,
-         "observables must be among 'energy', 'density', 'positions', 'msd', 'mad', 'two_time', 'occupation', got 'pressure'"),
+         "observables must be among 'energy', 'density', 'positions', 'msd', 'mad', 'two_time', 'occupation', "
+         "'valley_overlap', 'valleys', got 'pressure'"),
         ({"observables": ()}, ValueError, "observables must name at least one"),
         ({"samples": [0, 101]}, ValueError, r"samples must lie in 0..taps = 0..100, got \[101\]"),
         ({"samples": [-1, 5]}, ValueError, r"samples must lie in 0..taps"),
