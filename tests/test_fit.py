@@ -104,7 +104,11 @@ def test_a_failed_fit_is_flagged_not_silent(caplog):
     assert result.reason.values.tolist()[0] == ""
     assert "undetermined" in result.reason.values.tolist()[1]
     assert np.isfinite(result.value.isel(run=0)).all()
-    for name in ("value", "stderr", "covariance", "fitted", "chi_square", "r_squared"):
+    # The best curve of the flat run stands (finite values, curve and chi-square, so a
+    # comparison of laws never meets a NaN); only the errors of its parameters are unknown.
+    for name in ("value", "fitted", "chi_square", "aic", "bic"):
+        assert np.isfinite(result[name].isel(run=1)).all(), name
+    for name in ("stderr", "covariance"):
         assert np.isnan(result[name].isel(run=1)).all(), name
     assert "knight fit" in caplog.text and "1 of 2 fits failed" in caplog.text
 
@@ -140,7 +144,7 @@ def test_a_fit_at_a_bound_is_kept_but_not_converged(caplog):
 def test_doubt_rules_at_a_bound_and_huge_stderr():
     # The rules of fit_law's converged flag, checked directly: no well-posed series of the
     # shipped laws lands on a huge-but-finite standard error.
-    doubts = fit._doubts
+    doubts = fit._laws._doubts
     args = dict(names=["tau", "b"], lower=np.array([0.0, -np.inf]), upper=np.array([np.inf, np.inf]))
     # A bound at 0 takes its scale from the starting value: 1e-6 * 300.
     assert doubts(value=np.array([2e-4, 1.0]), stderr=np.array([1e-4, 1.0]), start=np.array([300.0, 1.0]), **args) \

@@ -1,39 +1,5 @@
-"""Fits of compaction curves to the laws of the granular-compaction literature
-(``docs/model.md``).
+"""The law fits: one engine, :func:`fit_law`, and the laws of the literature (see :mod:`montecarlo.fit`)."""
 
-Three laws share one engine, :func:`fit_law`, built on ``scipy.optimize.curve_fit``:
-
-- :func:`knight`: Knight et al. (1995), ``rho(t) = rho_f - delta_rho_inf / [1 + B ln(1 + t/tau)]``;
-- :func:`kww`: the stretched exponential of Philippe & Bideau (2002),
-  ``rho(n) = rho_inf - (rho_inf - rho_0) exp[-(n/tau)^beta]``;
-- :func:`loglinear`: ``rho(t) = a + b ln(t / t0)`` with ``t0 = 1`` in the units
-  of ``t`` (pinned: ``a`` and ``t0`` are not separately identifiable).
-
-Each fits along one dimension (``dim``, the taps by default; any numeric
-coordinate will do) and broadcasts over all others, and returns an
-``xarray.Dataset`` with a ``parameter`` dimension: ``value``, ``stderr``,
-``covariance`` (over ``parameter`` and ``parameter_2``), the ``fitted`` curve
-over ``dim``, and ``chi_square``, ``reduced_chi_square``, ``degrees_of_freedom``,
-``r_squared``, ``converged`` and ``reason``. Parameters can be held ``fixed``.
-
-``converged`` is True only for a trustworthy fit; otherwise ``reason`` says why
-(and a warning is logged):
-
-- the optimiser failed, or left parameters undetermined (a non-finite or
-  singular covariance): every number of that point is NaN;
-- a free parameter sits at a bound (within :data:`BOUND_RTOL`, see
-  :func:`fit_law`), or its standard error exceeds the width of its bounds or :data:`HUGE_RELATIVE_STDERR`
-  times its magnitude: the fit is kept (finite values, errors and chi-square:
-  the best fit within the bounds) but is not one the data chose.
-
->>> import numpy as np, xarray as xr
->>> taps = np.array([1, 3, 10, 30, 100, 300, 1000, 3000, 10000])
->>> rho = 0.60 + 0.005 * np.log(taps)
->>> data = xr.DataArray(rho, dims="tap", coords={"tap": taps}, attrs={"units": "1"})
->>> result = loglinear(data)
->>> bool(result.converged), np.round(result.value.values, 4).tolist()
-(True, [0.6, 0.005])
-"""
 
 from __future__ import annotations
 
@@ -51,9 +17,10 @@ from scipy.optimize import OptimizeWarning, curve_fit
 from _mesocompaction.checks import check_real
 from _mesocompaction.provenance import provenance
 
-__all__ = ["Law", "LAWS", "BOUND_RTOL", "HUGE_RELATIVE_STDERR", "fit_law", "knight", "kww", "loglinear"]
+__all__ = ["Law", "LAWS", "BOUND_RTOL", "HUGE_RELATIVE_STDERR", "AIC_FORMULA", "BIC_FORMULA", "fit_law",
+           "information_criteria", "knight", "kww", "loglinear"]
 
-logger = logging.getLogger(__name__)
+logger = logging.getLogger("montecarlo.fit")
 
 #: A free parameter is at a bound when ``|value - bound| <= BOUND_RTOL * max(|bound|, |start|)``
 #: (``start`` its starting value): relative to the bound, or to the starting value where
@@ -66,6 +33,11 @@ BOUND_RTOL = 1e-6
 #: is 0 is flagged only when its estimate falls within 1e-3 standard errors of 0 (about
 #: one fit in a thousand).
 HUGE_RELATIVE_STDERR = 1e3
+
+
+#: The information criteria as written in result attrs, unweighted (False) and weighted (True).
+AIC_FORMULA = {False: "n ln(RSS/n) + 2k", True: "chi2 + 2k"}
+BIC_FORMULA = {False: "n ln(RSS/n) + k ln n", True: "chi2 + k ln n"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -273,7 +245,8 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
         minus free parameters); the units of each parameter are in the
         ``parameter_units`` coordinate and ``parameter_fixed`` marks the fixed
         ones. ``converged`` is False, with ``reason`` saying why, where the
-        optimiser failed or left parameters undetermined (all numbers NaN), or
+        optimiser failed (all numbers NaN), left parameters undetermined (a
+        singular covariance: values, curve and chi-square kept, errors NaN), or
         where a free parameter sits at a bound (``|value - bound| <= BOUND_RTOL *
         max(|bound|, |start|)``) or has a standard error above
         ``HUGE_RELATIVE_STDERR * |value|`` or wider than its bounds (the fit is
@@ -318,15 +291,19 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
             logger.warning("%s fit failed at point %d: %s", law.name, i, exc)
             continue
         curve = model(t, *popt)
-        if not (np.all(np.isfinite(popt)) and np.all(np.isfinite(curve)) and _identifiable(pcov)):
-            reason[i] = "parameters undetermined (non-finite or singular covariance)"
-            logger.warning("%s fit at point %d left parameters undetermined (singular covariance)", law.name, i)
+        if not (np.all(np.isfinite(popt)) and np.all(np.isfinite(curve))):
+            reason[i] = "optimizer returned non-finite parameters or curve"
+            logger.warning("%s fit at point %d returned non-finite values", law.name, i)
             continue
         value[i] = held
         value[i, free] = popt
+        fitted[i] = curve
+        if not _identifiable(pcov):  # the best curve stands; its parameters' errors do not
+            reason[i] = "parameters undetermined (singular covariance: the data fix only combinations of them)"
+            logger.warning("%s fit at point %d left parameters undetermined (singular covariance)", law.name, i)
+            continue
         covariance[i] = 0.0  # fixed parameters have no variance
         covariance[i][np.ix_(free, free)] = pcov
-        fitted[i] = curve
         reason[i] = _doubts(names, popt, np.sqrt(np.diag(pcov)), guess, lower, upper)
         converged[i] = not reason[i]
         if reason[i]:
@@ -339,8 +316,31 @@ def fit_law(data: xr.DataArray, law: Law, *, dim: str = "tap", sigma=None, p0=No
         r_squared = 1.0 - (residual**2).sum(axis=1) / total
     if not converged.all():
         logger.warning("%s: %d of %d fits failed (converged = False)", law.name, (~converged).sum(), n_points)
+    aic, bic = information_criteria(chi_square, n_times, int(free.sum()), weighted)
     return _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared,
-                   converged, reason, ~free)
+                   converged, reason, ~free, aic, bic)
+
+
+def information_criteria(chi_square, n_points: int, n_free: int, weighted: bool):
+    """Akaike's and the Bayesian information criterion of least-squares fits, ``(aic, bic)``.
+
+    With known standard errors (``weighted``) ``chi_square`` is -2 ln L up to a constant:
+    ``AIC = chi2 + 2k`` and ``BIC = chi2 + k ln n``. Unweighted, the residual variance is
+    estimated (Gaussian likelihood at its maximum): ``AIC = n ln(RSS/n) + 2k`` and
+    ``BIC = n ln(RSS/n) + k ln n``, RSS the ``chi_square``. Only differences between fits
+    of the same data mean anything; lower is better.
+
+    >>> information_criteria(10.0, n_points=20, n_free=2, weighted=True)
+    (14.0, 15.99...)
+    """
+    chi_square = np.asarray(chi_square, dtype=float)
+    with np.errstate(divide="ignore"):
+        fit_term = chi_square if weighted else n_points * np.log(chi_square / n_points)
+    aic = fit_term + 2.0 * n_free
+    bic = fit_term + n_free * np.log(n_points)
+    if aic.ndim == 0:
+        return float(aic), float(bic)
+    return aic, bic
 
 
 def _doubts(names, value, stderr, start, lower, upper) -> str:
@@ -476,7 +476,7 @@ def _checked_sigma(sigma, data: xr.DataArray, dim: str) -> np.ndarray:
 
 
 def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof, r_squared, converged,
-            reason, is_fixed):
+            reason, is_fixed, aic, bic):
     data_units = data.attrs.get("units", "unknown")
     dim_units = data[dim].attrs.get("units", "unknown")
     units = [{"data": data_units, "dim": dim_units}.get(u, u) for u in law.parameter_units]
@@ -516,6 +516,10 @@ def _result(data, law, dim, weighted, value, covariance, fitted, chi_square, dof
                       {**per_point, "long_name": "fit converged, no free parameter at a bound or undetermined"}),
         "reason": (other, reason.reshape(shape),
                    {**per_point, "long_name": "why the fit did not converge (empty if it did)"}),
+        "aic": (other, aic.reshape(shape), {**per_point, "long_name": "Akaike information criterion",
+                                            "formula": AIC_FORMULA[weighted]}),
+        "bic": (other, bic.reshape(shape), {**per_point, "long_name": "Bayesian information criterion",
+                                            "formula": BIC_FORMULA[weighted]}),
     }
     attrs = provenance(
         f"fit of the {law.name} law along {dim}", "montecarlo.fit.fit_law",
