@@ -195,3 +195,56 @@ def contour_distribution(p, left, right, periodic, half_steps, out):
         for k in range(nodes):
             total += acc[k, s]
         out[s] = total
+
+
+@njit(cache=True, parallel=True)
+def rest_chain_rows(left, right, periodic, steps, via_left, via_right, rest, rest_index, cols, vals):
+    """Rows of the rest chain by direct steps: ``vals[a, :]`` at rest indices ``cols[a, :]``
+    (-1: unused) is the distribution over rest sites, after ``steps`` steps and the
+    descent, of a walker that starts at rest site ``rest[a]``.
+
+    A walker moves at most ``steps`` sites, so each row is stepped on the window of
+    sites within ``steps`` of its start, walled at both ends (a walker reaches an end at
+    the last step at the earliest, so the walls change nothing); a ring shorter than the
+    window is stepped whole. The descent from a window's sites ends at a run of at most
+    ``cols.shape[1]`` consecutive rest sites (``rest_index`` numbers them; -1 elsewhere).
+    """
+    n, n_rest, width = left.size, rest.size, cols.shape[1]
+    whole = periodic and 2 * steps + 1 >= n
+    for a in prange(n_rest):
+        x0 = rest[a]
+        if whole:
+            first, size = 0, n
+        elif periodic:
+            first, size = x0 - steps, 2 * steps + 1
+        else:
+            first = max(0, x0 - steps)
+            size = min(n - 1, x0 + steps) - first + 1
+        lw, rw = np.empty(size), np.empty(size)
+        for i in range(size):
+            x = (first + i) % n
+            lw[i], rw[i] = left[x], right[x]
+        if not whole:
+            lw[0] = 0.0
+            rw[size - 1] = 0.0
+        src, dst = np.zeros(size), np.empty(size)
+        src[x0 - first] = 1.0
+        for _ in range(steps):
+            _step_once(src, dst, lw, rw, whole)
+            src, dst = dst, src
+        # the descent map is monotone: the row starts at the left end of the first site
+        base = rest_index[via_left[first % n]]
+        row = np.zeros(width)
+        for i in range(size):
+            x = (first + i) % n
+            row[(rest_index[via_left[x]] - base) % n_rest] += 0.5 * src[i]
+            row[(rest_index[via_right[x]] - base) % n_rest] += 0.5 * src[i]
+        k = 0
+        for o in range(width):
+            if row[o] > 0.0:
+                cols[a, k] = (base + o) % n_rest
+                vals[a, k] = row[o]
+                k += 1
+        for o in range(k, width):
+            cols[a, o] = -1
+

@@ -58,7 +58,7 @@ def _first_landscape(scene: Scene) -> Landscape:
 def choose_engine(scene: Scene, ls: Landscape | None = None) -> tuple[str, str]:
     """The engine "auto" runs for ``scene``, and why (see ``run``)."""
     means_only = all(o in ENGINES["exact"].observables for o in scene.observables)
-    work = exact.cost(scene)
+    work = exact.cost(scene, ls)
     if means_only and work <= EXACT_BUDGET:
         return "exact", (f"only ensemble means asked and the master equation costs {work:.2g} site-updates "
                          f"(<= {EXACT_BUDGET:.0e}): no sampling noise")

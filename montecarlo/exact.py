@@ -65,29 +65,45 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+import scipy.sparse
 
+from _mesocompaction.checks import available_memory
 from _mesocompaction.progress import progress_bar
+from _mesocompaction.seeding import child_seed
+from landscape import Landscape
 
 from . import _exact_kernels as kernels
 from ._engine import Engine, energy_observables
 from .schedules import segments
 
-__all__ = ["Exact", "Propagator", "DIRECT_STEPS", "QUENCH_BUDGET", "METHOD", "cost", "propagation_cost",
-           "SITE_UPDATES_PER_SECOND", "QUENCHED_SITE_UPDATES_PER_SECOND"]
+__all__ = ["Exact", "Propagator", "RestChain", "DIRECT_STEPS", "QUENCH_SECONDS", "METHOD", "cost",
+           "propagation_cost", "rest_chain_estimate", "REST_CHAIN_DROP", "DENSE_FILL", "SITE_UPDATES_PER_SECOND",
+           "QUENCHED_SITE_UPDATES_PER_SECOND", "SPARSE_MULTIPLY_ADDS_PER_SECOND", "DENSE_MULTIPLY_ADDS_PER_SECOND"]
 
 #: Recorded in the result's attrs.
 METHOD = ("direct steps below 32 steps, else Talbot contour integral (24 nodes) of p Q^m, Q = P^2; "
-          "quenched taps tap by tap")
+          "quenched taps tap by tap, or by binary powers of the rest chain (entries below 1e-18 of their "
+          "row's sum dropped) where cheaper")
 
 #: Below this many steps the distribution is stepped directly (the contour needs m >= 16).
 DIRECT_STEPS = 32
-#: Largest tap-by-tap quench propagation (site-updates) the engine starts: about 8 min
-#: at the 2.1e8 site-updates/s measured on 1e4 sites.
-QUENCH_BUDGET = 10**11
+#: Longest quenched stage [s] the engine starts, by the cheaper of its two ways (the old
+#: budget of 1e11 tap-by-tap site-updates at 2.1e8 per second: about 8 min).
+QUENCH_SECONDS = 480.0
+#: Entries of a power of the rest chain below this share of their row's sum are dropped
+#: (the bound on what that costs is kept: ``RestChain.error_bound``).
+REST_CHAIN_DROP = 1e-18
+#: A power of the rest chain with more entries than this share of a dense matrix is
+#: squared dense (BLAS).
+DENSE_FILL = 0.2
 #: Measured on 2 threads of a 2-core machine: contour solves (2^20 sites,
-#: ``benchmarks/time_vs_error.py``) and quenched taps (1e4 sites).
+#: ``benchmarks/time_vs_error.py``), quenched taps (1e4 sites), the rest chain's sparse
+#: and dense squarings and its contour rows (``benchmarks/quenched_tapping.py``).
 SITE_UPDATES_PER_SECOND = 4e7
 QUENCHED_SITE_UPDATES_PER_SECOND = 2.1e8
+SPARSE_MULTIPLY_ADDS_PER_SECOND = 2e8
+DENSE_MULTIPLY_ADDS_PER_SECOND = 2e10
+CONTOUR_ROW_SECONDS = 3e-5
 #: Site-updates of a quenched tap per kernel call: about 0.1 s.
 _CHUNK_SITE_UPDATES = 2 * 10**7
 
@@ -105,28 +121,214 @@ class Propagator:
 
     def steps(self, p: np.ndarray, steps: int) -> np.ndarray:
         """``p P^steps``."""
-        out = np.empty_like(p)
-        if p.size == 1:  # one site: nothing ever moves
-            out[:] = p
-        elif steps < DIRECT_STEPS:
-            kernels.step_distribution(p, self.left, self.right, self.periodic, steps, out)
-        else:
-            if steps % 2:
-                kernels.step_distribution(p, self.left, self.right, self.periodic, 1, out)
-                p = out.copy()
-            kernels.contour_distribution(p, self.left, self.right, self.periodic, steps // 2, out)
-            np.maximum(out, 0.0, out=out)  # rounding-level negatives (see the module docs)
-        return out
+        return _steps(p, self.left, self.right, self.periodic, steps)
 
-    def quenched_taps(self, p: np.ndarray, taps: int, steps_per_tap: int) -> np.ndarray:
-        """``p (P^steps_per_tap R)^taps`` with R the zero-temperature descent."""
+    def descent(self) -> tuple[np.ndarray, np.ndarray]:
+        """The quench's end sites ``via_left, via_right`` (``kernels.descent_targets``)."""
         if self._descent is None:
-            n = p.size
+            n = self._energy.size
             self._descent = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
             kernels.descent_targets(self._energy, self.periodic, *self._descent)
+        return self._descent
+
+    def quenched_taps(self, p: np.ndarray, taps: int, steps_per_tap: int) -> np.ndarray:
+        """``p (P^steps_per_tap R)^taps`` with R the zero-temperature descent, tap by tap."""
         out = np.empty_like(p)
-        kernels.quenched_taps(p, self.left, self.right, self.periodic, steps_per_tap, *self._descent, taps, out)
+        kernels.quenched_taps(p, self.left, self.right, self.periodic, steps_per_tap, *self.descent(), taps, out)
         return out
+
+
+def _steps(p, left, right, periodic, steps):
+    """``p P^steps`` for the chain of move probabilities ``left``, ``right``."""
+    out = np.empty_like(p)
+    if p.size == 1:  # one site: nothing ever moves
+        out[:] = p
+    elif steps < DIRECT_STEPS:
+        kernels.step_distribution(p, left, right, periodic, steps, out)
+    else:
+        if steps % 2:
+            kernels.step_distribution(p, left, right, periodic, 1, out)
+            p = out.copy()
+        kernels.contour_distribution(p, left, right, periodic, steps // 2, out)
+        np.maximum(out, 0.0, out=out)  # rounding-level negatives (see the module docs)
+    return out
+
+
+class RestChain:
+    """One quenched tap as a Markov matrix M over the rest sites, and its powers.
+
+    After a quenched tap every walker rests on a rest site (no strictly lower
+    neighbour); ``M[a, b]`` is the chance that a walker resting at ``rest[a]`` rests at
+    ``rest[b]`` after ``steps_per_tap`` steps and the descent. Rows come from one-site
+    propagations on the window a walker can reach (direct steps below ``DIRECT_STEPS``
+    steps, the contour beyond); ``advance`` applies ``M^k`` through the binary powers
+    ``M^(2^j)``, each squared once (sparse, dense past ``DENSE_FILL``) and dropped of the
+    entries below ``REST_CHAIN_DROP`` of their row's sum.
+    """
+
+    def __init__(self, chain: Propagator, steps_per_tap: int):
+        via_left, via_right = chain.descent()
+        n = via_left.size
+        sites = np.arange(n)
+        self.rest = np.flatnonzero((via_left == sites) & (via_right == sites))
+        self.index = np.full(n, -1, dtype=np.int64)
+        self.index[self.rest] = np.arange(self.rest.size)
+        n_rest = self.rest.size
+        width = min(n_rest, 2 * steps_per_tap + 3)  # see kernels.rest_chain_rows
+        if steps_per_tap < DIRECT_STEPS:
+            cols = np.empty((n_rest, width), dtype=np.int64)
+            vals = np.empty((n_rest, width))
+            kernels.rest_chain_rows(chain.left, chain.right, chain.periodic, steps_per_tap, via_left, via_right,
+                                    self.rest, self.index, cols, vals)
+            used = cols >= 0
+            rows = np.broadcast_to(np.arange(n_rest)[:, None], cols.shape)[used]
+            cols, vals = cols[used], vals[used]
+        else:
+            rows, cols, vals = self._contour_rows(chain, steps_per_tap, via_left, via_right)
+        self.matrix = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(n_rest, n_rest))
+        #: Bound on the probability the dropped entries took from any distribution
+        #: ``advance`` returned so far (l1; see the module docs).
+        self.error_bound = 0.0
+
+    def _contour_rows(self, chain, steps, via_left, via_right):
+        """The rows of ``__init__`` by the contour, each on its window of sites (walled at
+        both ends, as in ``kernels.rest_chain_rows``; a ring shorter than it, whole)."""
+        n, n_rest = via_left.size, self.rest.size
+        whole = chain.periodic and 2 * steps + 1 >= n
+        rows, cols, vals = [], [], []
+        for a, x0 in enumerate(self.rest):
+            if whole:
+                window, left, right, start = np.arange(n), chain.left, chain.right, x0
+            else:
+                first = x0 - steps if chain.periodic else max(0, x0 - steps)
+                last = x0 + steps if chain.periodic else min(n - 1, x0 + steps)
+                window = np.arange(first, last + 1) % n
+                left, right, start = chain.left[window], chain.right[window], x0 - first
+                left[0] = right[-1] = 0.0
+            p = np.zeros(window.size)
+            p[start] = 1.0
+            p = _steps(p, left, right, whole, steps)
+            targets = self.index[np.concatenate([via_left[window], via_right[window]])]
+            share = np.bincount(targets, weights=np.concatenate([p, p]) * 0.5, minlength=n_rest)
+            hit = np.flatnonzero(share > 0.0)
+            rows.append(np.full(hit.size, a))
+            cols.append(hit)
+            vals.append(share[hit])
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+    def advance(self, q: np.ndarray, taps) -> list[np.ndarray]:
+        """``q M^k`` for every k of ``taps`` (a distribution over the rest sites).
+
+        Power j serves every k with bit j set, then is squared into power j + 1, so only
+        one power is held and ``max(taps)`` costs ``log2`` squarings, not taps."""
+        out = [q.copy() for _ in taps]
+        bounds = np.zeros(len(taps))
+        power, lost, j = self.matrix, 0.0, 0  # lost: bound on a row's dropped mass
+        while True:
+            for i, k in enumerate(taps):
+                if (k >> j) & 1:
+                    q = out[i] @ power
+                    drop = q < REST_CHAIN_DROP * q.sum()  # also keeps subnormals, which are slow, out
+                    bounds[i] += lost + q.sum(where=drop)
+                    q[drop] = 0.0
+                    out[i] = q
+            if not any(k >> (j + 1) for k in taps):
+                break
+            power, dropped = _square(power)
+            lost = 2.0 * lost + dropped
+            j += 1
+        self.error_bound = max(self.error_bound, float(bounds.max(initial=0.0)))
+        return out
+
+
+def _square(power):
+    """``power @ power`` without the entries below ``REST_CHAIN_DROP`` of their row's sum,
+    and the largest mass dropped from a row; dense (BLAS) once fuller than ``DENSE_FILL``."""
+    n = power.shape[0]
+    if scipy.sparse.issparse(power):
+        power = power @ power
+        sums = np.repeat(np.asarray(power.sum(axis=1)).ravel(), np.diff(power.indptr))
+        drop = power.data < REST_CHAIN_DROP * sums
+        dropped = np.bincount(np.repeat(np.arange(n), np.diff(power.indptr))[drop], weights=power.data[drop],
+                              minlength=n)
+        power.data[drop] = 0.0
+        power.eliminate_zeros()
+        if power.nnz > DENSE_FILL * n * n:
+            power = power.toarray()
+        return power, float(dropped.max(initial=0.0))
+    power = power @ power
+    drop = power < REST_CHAIN_DROP * power.sum(axis=1)[:, None]
+    dropped = power.sum(axis=1, where=drop)
+    power[drop] = 0.0
+    return power, float(dropped.max(initial=0.0))
+
+
+def _rest_chain_shape(landscape, steps_per_tap: int):
+    """The rest sites, the size of the block each belongs to (a run of rest sites a walker
+    can pass between, taking every move as possible: M^k never joins two blocks) and the
+    farthest a row of M reaches (in rest sites), from the descent map alone."""
+    n, periodic = landscape.n_sites, landscape.boundary == "periodic"
+    via_left, via_right = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    kernels.descent_targets(landscape.energy, periodic, via_left, via_right)
+    sites = np.arange(n)
+    rest = np.flatnonzero((via_left == sites) & (via_right == sites))
+    n_rest = rest.size
+    if periodic and 2 * steps_per_tap + 1 >= n:
+        return rest, np.full(n_rest, n_rest), n_rest
+    index = np.full(n, -1, dtype=np.int64)
+    index[rest] = np.arange(n_rest)
+    first, last = rest - steps_per_tap, rest + steps_per_tap
+    if not periodic:
+        first, last = np.maximum(first, 0), np.minimum(last, n - 1)
+    reach_left = (np.arange(n_rest) - index[via_left[first % n]]) % n_rest
+    reach_right = (index[via_right[last % n]] - np.arange(n_rest)) % n_rest
+    reach = int(max(reach_left.max(), reach_right.max()))
+    linked = (reach_right >= 1) | (np.roll(reach_left, -1) >= 1)  # rest site a with a + 1
+    if periodic and linked.all():
+        return rest, np.full(n_rest, n_rest), reach
+    shift = int(np.flatnonzero(~linked)[0]) + 1 if periodic else 0  # a ring starts after a break
+    breaks = np.flatnonzero(~np.roll(linked, -shift)[:-1])
+    sizes = np.diff(np.concatenate([[-1], breaks, [n_rest - 1]]))
+    return rest, np.roll(np.repeat(sizes, sizes), shift), reach
+
+
+def rest_chain_estimate(landscape, stage, targets: int) -> tuple[float, int]:
+    """Seconds and peak bytes of a quenched ``stage`` recorded at ``targets`` taps, by the
+    rest chain on ``landscape`` (a Landscape): its rows, ``log2(taps)`` squarings and the
+    targets' products.
+
+    An upper bound: a row of ``M^(2^j)`` is taken to fill the rest sites of its block
+    within ``2^j`` times the farthest a row of M reaches; a squaring costs the sum of its
+    rows' squared widths in sparse multiply-adds, or ``n_rest^3`` dense ones once fuller
+    than ``DENSE_FILL``. Tight for one step per tap (a walker leaves a minimum only over
+    an adjacent maximum, so the blocks stay small); for more steps per tap the drop keeps
+    the rows far narrower than the band (measured on 1e4 Sinai sites at T = 1, 1e9
+    taps: 0.5 s against 89 s estimated at 4 steps per tap, 10 s against 100 s at 32)."""
+    rest, block, reach = _rest_chain_shape(landscape, stage.steps_per_tap)
+    n, n_rest, spt = landscape.n_sites, rest.size, stage.steps_per_tap
+    width = min(n_rest, 2 * spt + 3)
+    if spt < DIRECT_STEPS:
+        seconds = n_rest * spt * min(n, 2 * spt + 1) / QUENCHED_SITE_UPDATES_PER_SECOND
+    else:
+        seconds = n_rest * (propagation_cost(landscape) * min(n, 2 * spt + 1) / n / SITE_UPDATES_PER_SECOND
+                            + CONTOUR_ROW_SECONDS)
+    memory = 28 * n_rest * width
+    squarings = max(0, (stage.taps - 1).bit_length() - 1)
+    for j in range(squarings + 1):
+        rows = np.minimum(block, 2 * min(reach << j, n_rest) + 1)
+        nnz = int(rows.sum())
+        dense = nnz > DENSE_FILL * n_rest**2
+        seconds += targets * (n_rest**2 if dense else nnz) / SPARSE_MULTIPLY_ADDS_PER_SECOND
+        if j == squarings:
+            break
+        if dense:
+            seconds += n_rest**3 / DENSE_MULTIPLY_ADDS_PER_SECOND
+            memory = max(memory, 17 * n_rest**2)
+        else:  # the power, its square before and after the drop, the drop's masks and sums
+            after = int(np.minimum(block, 2 * min(reach << (j + 1), n_rest) + 1).sum())
+            seconds += float(np.sum(rows.astype(float)**2)) / SPARSE_MULTIPLY_ADDS_PER_SECOND
+            memory = max(memory, 12 * nnz + 30 * after + 8 * n_rest**2 * (after > DENSE_FILL * n_rest**2))
+    return seconds, memory + 16 * n_rest * targets + 32 * n
 
 
 def propagation_cost(landscape) -> int:  # a Landscape or a Recipe
@@ -135,14 +337,53 @@ def propagation_cost(landscape) -> int:  # a Landscape or a Recipe
     return (kernels.TALBOT_NODES // 2) * solves * landscape.n_sites
 
 
-def cost(scene) -> int:
-    """Site-updates the exact engine does for ``scene`` (per landscape; an upper bound)."""
-    landscape, total = scene.landscape, 0
-    for stage in scene.protocol.stages():
-        if stage.quench:
-            total += stage.taps * (stage.steps_per_tap + 1) * landscape.n_sites
+def _landscape(scene):
+    """The scene's landscape, or its recipe's first realization (as ``montecarlo.run``
+    builds it), for the estimates that depend on the energies."""
+    if isinstance(scene.landscape, Landscape):
+        return scene.landscape
+    return scene.landscape.build(child_seed(scene.seed, "landscape", 0))
+
+
+def _stage_plans(scene, ls):
+    """``segments(scene)``'s plan, each stage with how it is propagated ("steps", "tap by
+    tap" or "rest chain": the cheaper of the two for a quenched stage, the rest chain only
+    where its arrays fit in memory), its seconds and the bytes per site it needs beyond the
+    engine's base (a rest chain's bytes divided by the sites), and for a quenched stage a
+    note of both ways' estimates."""
+    plan, _ = segments(scene)
+    out = []
+    for stage, taps, record in plan:
+        if not stage.quench:
+            seconds = (len(scene.sample_taps) + 1) * propagation_cost(ls) / SITE_UPDATES_PER_SECOND
+            out.append((stage, taps, record, "steps", seconds, 0, ""))
+            continue
+        tap_seconds = stage.taps * (stage.steps_per_tap + 1) * ls.n_sites / QUENCHED_SITE_UPDATES_PER_SECOND
+        rest_seconds, rest_bytes = rest_chain_estimate(ls, stage, len(taps))
+        note = (f"tap by tap about {tap_seconds:.3g} s; by the rest chain about {rest_seconds:.3g} s "
+                f"and {rest_bytes / 1e9:.3g} GB")
+        if rest_seconds < tap_seconds and rest_bytes <= 0.8 * available_memory():
+            out.append((stage, taps, record, "rest chain", rest_seconds, rest_bytes / ls.n_sites + 4 * 8, note))
         else:
-            total += (len(scene.sample_taps) + 1) * propagation_cost(landscape)
+            out.append((stage, taps, record, "tap by tap", tap_seconds, 4 * 8, note))
+    return out
+
+
+def cost(scene, ls=None) -> int:
+    """Site-updates the exact engine does for ``scene`` (per landscape; an upper bound), a
+    rest chain counted as the tap-by-tap site-updates that take as long; ``ls``: the
+    landscape the estimate uses (default: the scene's, or its recipe's first)."""
+    stages = scene.protocol.stages()
+    if not any(stage.quench for stage in stages):
+        return len(stages) * (len(scene.sample_taps) + 1) * propagation_cost(scene.landscape)
+    total = 0
+    for stage, taps, _, how, seconds, _, _ in _stage_plans(scene, _landscape(scene) if ls is None else ls):
+        if how == "rest chain":
+            total += int(seconds * QUENCHED_SITE_UPDATES_PER_SECOND)
+        elif how == "tap by tap":
+            total += stage.taps * (stage.steps_per_tap + 1) * scene.n_sites
+        else:
+            total += (len(scene.sample_taps) + 1) * propagation_cost(scene.landscape)
     return total
 
 
@@ -158,6 +399,24 @@ def _start_distribution(scene, n: int) -> np.ndarray:
     return np.bincount(scene.start, minlength=n) / scene.walkers
 
 
+def _rest_chain_stage(chain, stage, p, taps, record, sample):
+    """A quenched stage by the rest chain: its first tap tap by tap (from any start, it
+    ends at rest), then ``M^(k - 1)`` for every segment's end k, each from that first tap.
+    Calls ``sample(distribution, r)`` for the recorded ends; returns the distribution at
+    the stage's end and the rest chain's ``error_bound``."""
+    rest = RestChain(chain, stage.steps_per_tap)
+    ends = np.cumsum(taps)
+    after_one = chain.quenched_taps(p, 1, stage.steps_per_tap)
+    powers = iter(rest.advance(after_one[rest.rest], [int(k) - 1 for k in ends if k >= 1]))
+    for k, r in zip(ends, record):
+        if k >= 1:
+            p = np.zeros(after_one.size)
+            p[rest.rest] = next(powers)
+        if r >= 0:
+            sample(p, r)
+    return p, rest.error_bound
+
+
 class Exact(Engine):
     """The master equation: ensemble means with no sampling noise."""
 
@@ -169,20 +428,20 @@ class Exact(Engine):
         if extra:
             return (f"engine 'exact' returns ensemble means only ({', '.join(self.observables)}); "
                     f"observables {extra} need a sampling engine ('metropolis' or 'rejection_free')")
-        work = cost(scene)
-        if any(stage.quench for stage in scene.protocol.stages()) and work > QUENCH_BUDGET:
-            return (f"engine 'exact' propagates a quenched protocol tap by tap: this scene needs {work:.2g} "
-                    f"site-updates, beyond {QUENCH_BUDGET:.0e}; use 'rejection_free' or fewer taps")
+        if not any(stage.quench for stage in scene.protocol.stages()):
+            return None
+        for stage, _, _, how, seconds, _, note in _stage_plans(scene, _landscape(scene)):
+            if how != "steps" and seconds > QUENCH_SECONDS:
+                return (f"engine 'exact' would take about {seconds:.3g} s on a quenched stage of {stage.taps} taps "
+                        f"({note}; the rest chain only where it fits in memory), beyond QUENCH_SECONDS = "
+                        f"{QUENCH_SECONDS:g} s; use 'rejection_free' or fewer taps")
         return None
 
     def seconds(self, scene, ls):
-        total = 0.0
-        for stage in scene.protocol.stages():
-            if stage.quench:
-                total += stage.taps * (stage.steps_per_tap + 1) * ls.n_sites / QUENCHED_SITE_UPDATES_PER_SECOND
-            else:
-                total += (len(scene.sample_taps) + 1) * propagation_cost(ls) / SITE_UPDATES_PER_SECOND
-        return total
+        if not any(stage.quench for stage in scene.protocol.stages()):
+            return len(scene.protocol.stages()) * (len(scene.sample_taps) + 1) * propagation_cost(ls) \
+                / SITE_UPDATES_PER_SECOND
+        return sum(plan[4] for plan in _stage_plans(scene, ls))
 
     def memory(self, scene) -> int:
         """Counted allocation by allocation: the start and current distributions, the
@@ -190,35 +449,53 @@ class Exact(Engine):
         the largest of what the stages need: the contour's per-node sums (12 floats per
         site) and the complex work vectors of the node each thread solves (4 per site, 6
         on a ring); direct steps' two buffers; a quench's descent map and buffers (4 per
-        site); and the recorded occupation."""
+        site), and a rest chain's rows, powers and targets (``rest_chain_estimate``, an
+        upper bound); and the recorded occupation."""
         n, s = scene.n_sites, len(scene.sample_taps)
         parts = [0]
-        for stage in scene.protocol.stages():
+        stages = scene.protocol.stages()
+        if any(stage.quench for stage in stages):
+            per_stage = [plan[5] for plan in _stage_plans(scene, _landscape(scene))]
+        for j, stage in enumerate(stages):
             if stage.quench:
-                parts.append(4 * 8)
+                parts.append(per_stage[j])
             elif stage.taps * stage.steps_per_tap >= DIRECT_STEPS:
                 work = 6 if scene.landscape.boundary == "periodic" else 4
                 parts.append((kernels.TALBOT_NODES // 2) * 8 + numba.get_num_threads() * work * 16)
             else:
                 parts.append(2 * 8)
         occupation = 8 * n * s if "occupation" in scene.observables else 0
-        return (6 * 8 + max(parts)) * n + occupation
+        return int((6 * 8 + max(parts)) * n + occupation)
 
     def run(self, scene, ls, key, progress: bool):
         n = ls.n_sites
         scaled = ls.energy / ls.energy_scale
-        plan, sample_steps = segments(scene)
+        sample_steps = segments(scene)[1]
         n_samples = len(scene.sample_taps)
         mean, var = np.empty(n_samples), np.empty(n_samples)
         occupation = np.empty((n_samples, n)) if "occupation" in scene.observables else None
         p = _start_distribution(scene, n)
-        with progress_bar(cost(scene), "exact", progress, unit="site-update") as bar:
-            for stage, taps, record in plan:
+
+        def sample(p, r):
+            total = p.sum()
+            mean[r] = p @ scaled / total
+            var[r] = p @ (scaled - mean[r]) ** 2 / total
+            if occupation is not None:
+                occupation[r] = scene.walkers * p / total
+
+        bound = None
+        with progress_bar(cost(scene, ls), "exact", progress, unit="site-update") as bar:
+            for stage, taps, record, how, seconds, _, _ in _stage_plans(scene, ls):
                 chain = Propagator(ls, stage.temperature)
+                if how == "rest chain":
+                    p, stage_bound = _rest_chain_stage(chain, stage, p, taps, record, sample)
+                    bound = stage_bound if bound is None else max(bound, stage_bound)
+                    bar.update(int(seconds * QUENCHED_SITE_UPDATES_PER_SECOND))
+                    continue
                 stage_start, done = p, 0
                 for n_taps, r in zip(taps, record):
                     done += n_taps
-                    if stage.quench:  # tap by tap, from the previous segment, in ~0.1 s pieces
+                    if how == "tap by tap":  # from the previous segment, in ~0.1 s pieces
                         per_tap = (stage.steps_per_tap + 1) * n
                         piece = max(1, _CHUNK_SITE_UPDATES // per_tap)
                         for first in range(0, n_taps, piece):
@@ -228,12 +505,11 @@ class Exact(Engine):
                         p = chain.steps(stage_start, done * stage.steps_per_tap)
                         bar.update(propagation_cost(ls))
                     if r >= 0:
-                        total = p.sum()
-                        mean[r] = p @ scaled / total
-                        var[r] = p @ (scaled - mean[r]) ** 2 / total
-                        if occupation is not None:
-                            occupation[r] = scene.walkers * p / total
+                        sample(p, r)
         data = energy_observables(scene, ls, mean, var)
         if occupation is not None:
             data["occupation"] = (("tap", "site"), occupation)
-        return data, sample_steps, {"exact_method": METHOD}
+        attrs = {"exact_method": METHOD}
+        if bound is not None:
+            attrs["exact_rest_chain_bound"] = bound
+        return data, sample_steps, attrs

@@ -244,8 +244,12 @@ def test_refuses_what_it_cannot_compute():
     ls = landscape.sinai(100, seed=1)
     with pytest.raises(ValueError, match="ensemble means only.*'positions'"):
         montecarlo.run(_scene(ls, taps=10, observables=["energy", "positions"]), engine="exact")
-    with pytest.raises(ValueError, match="tap by tap.*rejection_free"):
-        montecarlo.run(_scene(ls, taps=10**11, quench=True), engine="exact")
+    # 1e11 quenched taps on 100 sites are cheap by the rest chain; 1e9 taps of 64 steps on
+    # 1e5 sites are not, either way (dense squarings of ~25000 rest sites)
+    montecarlo.plan(_scene(ls, taps=10**11, quench=True), engine="exact")
+    with pytest.raises(ValueError, match="tap by tap about .* s; by the rest chain about .* GB.*rejection_free"):
+        montecarlo.run(_scene(landscape.sinai(10**5, seed=1), taps=10**9, steps_per_tap=64, quench=True),
+                       engine="exact")
 
 
 def test_auto_picks_and_explains():
