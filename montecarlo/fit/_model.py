@@ -57,6 +57,9 @@ _EXACT_STEP = 1e-4
 _SAMPLED_STEP = 0.05
 #: Integer parameters: the neighbours used for the derivative are about this far in ln.
 _INTEGER_STEP = 0.25
+#: Iterations of one least-squares fit: a degenerate direction would otherwise be walked
+#: along for hundreds (each costs one run per curve and parameter).
+_MAX_ITERATIONS = 40
 _ENDS = ("rho_loose", "rho_dense")
 _LOG_SCALED = {"step", "temperature_ref", "steps_per_tap", "n_sites"}
 _DISCRETE = ("steps_per_tap", "n_sites", "quench")
@@ -463,10 +466,24 @@ def _fit_continuous(problem: _Problem, combo: dict, start) -> dict:
         u, status, message = np.array([]), 1, "no continuous parameter"
     else:
         start = np.clip(start, problem.lower, problem.upper)
-        out = least_squares(lambda x: _evaluate(problem, _values(problem, x, combo))["residual"].ravel(),
-                            start, bounds=(problem.lower, problem.upper), method="trf", x_scale="jac",
-                            diff_step=_SAMPLED_STEP if problem.sampled else _EXACT_STEP / 10)
+        h = _SAMPLED_STEP if problem.sampled else _EXACT_STEP
+
+        def residual(x):
+            return _evaluate(problem, _values(problem, x, combo))["residual"].ravel()
+
+        def jacobian(x):  # forward differences of our own step (scipy's is relative to x, 0 at T = 1)
+            base = residual(x)
+            columns = []
+            for j in range(x.size):
+                moved = x.copy()
+                moved[j] += h if moved[j] + h <= problem.upper[j] else -h
+                columns.append((residual(moved) - base) / (moved[j] - x[j]))
+            return np.stack(columns, axis=1)
+
+        out = least_squares(residual, start, jac=jacobian, bounds=(problem.lower, problem.upper), method="trf",
+                            x_scale="jac", max_nfev=_MAX_ITERATIONS)
         u, status, message = out.x, out.status, out.message
+        logger.debug("model fit at %s: %d evaluations, %s", combo, out.nfev, out.message)
     values = _values(problem, u, combo)
     point = _evaluate(problem, values)
     point.update(u=u, combo=combo, values=values, status=status, message=message,
@@ -572,10 +589,12 @@ _ANALYSIS_LABEL = {"rho_loose": "rho_loose", "rho_dense": "rho_dense", "ln_scale
                    "temperature_exponent": "temperature_exponent"}
 
 
-def _combinations(names, undetermined, directions, scales, cov, point):
+def _combinations(names, undetermined, marginal, directions, scales, cov, point):
     """The combinations of undetermined coordinates that the data determine: rows of the
-    reduced echelon form of the determined directions, identifiable coordinates first."""
-    order = [i for i in range(len(names)) if not undetermined[i]] + [i for i in range(len(names)) if undetermined[i]]
+    reduced echelon form of the determined directions, with the coordinates ordered from
+    the best to the least determined, so that each row reads "this parameter times a
+    power of the least determined ones" (e.g. ``temperature * steps_per_tap^0.3``)."""
+    order = [int(i) for i in np.argsort(np.where(undetermined, marginal, -1.0), kind="stable")]
     if directions.shape[1] == 0:
         return []
     rows = _rref(directions.T[:, order])
@@ -586,19 +605,27 @@ def _combinations(names, undetermined, directions, scales, cov, point):
         coefficient = np.where(np.abs(coefficient) < 1e-6, 0.0, coefficient) / scales  # per analysis unit
         if not np.any(undetermined & (coefficient != 0)):
             continue
-        coefficient /= coefficient[np.flatnonzero(coefficient)[0]]
+        pivot = np.flatnonzero(coefficient)[0]
+        coefficient /= coefficient[pivot]
         used = np.flatnonzero(coefficient)
         logs = all(names[i] not in ("rho_loose", "rho_dense", "temperature_exponent") for i in used)
         value = float(coefficient @ point)
         stderr = float(np.sqrt(max(coefficient @ cov @ coefficient, 0.0)))
+        if stderr > UNDETERMINED_STDERR * scales[pivot]:  # a combination the data do not fix either
+            continue
         if logs:  # a product of powers
             terms = [f"{_ANALYSIS_LABEL.get(names[i], names[i])}^{coefficient[i]:.3g}" for i in used]
             out.append((" * ".join(terms), float(np.exp(value)), float(np.exp(value) * stderr)))
-        else:
-            terms = [f"{coefficient[i]:+.3g} " + (_ANALYSIS_LABEL.get(names[i], names[i])
-                     if names[i] in _ANALYSIS_LABEL and names[i] != "ln_scale" else
-                     f"ln({_ANALYSIS_LABEL.get(names[i], names[i])})") for i in used]
-            out.append((" ".join(terms).lstrip("+"), value, stderr))
+        else:  # a linear form in the analysis coordinates
+            terms = []
+            for i in used:
+                label = _ANALYSIS_LABEL.get(names[i], names[i])
+                if names[i] not in ("rho_loose", "rho_dense", "temperature_exponent"):
+                    label = f"ln({label})" if names[i] == "ln_scale" else f"ln {label}"
+                c = coefficient[i]
+                sign = "-" if c < 0 else "+"
+                terms.append(f"{sign} {label}" if np.isclose(abs(c), 1.0) else f"{sign} {abs(c):.3g} {label}")
+            out.append((" ".join(terms).removeprefix("+ "), value, stderr))
     return out
 
 
@@ -655,7 +682,7 @@ def _result(data, problem: _Problem, best: dict, combos, profile, dim) -> xr.Dat
             reasons.append(f"{name} at its {side} bound {best['combo'][name]}")
     combinations = []
     if bad.any():
-        combinations = _combinations(names, undetermined, directions, scales, cov_a, point)
+        combinations = _combinations(names, undetermined, marginal, directions, scales, cov_a, point)
         determined = "; ".join(f"{f} = {v:.4g} +- {e:.2g}" for f, v, e in combinations) or "nothing"
         reasons.append(f"{', '.join(n for n, b in zip(reported, bad) if b)} undetermined (they trade off); "
                        f"the data determine {determined}")
