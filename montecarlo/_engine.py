@@ -77,10 +77,11 @@ def position_memory(scene) -> int:
     """Peak bytes of ``position_observables`` beyond the recorded positions: the sites
     (a copy on a ring), then the largest of what each observable builds in turn (a
     displacement and its square, the same per row of a two-time table with a mask, or
-    the per-sample counts of the occupation and their stack), or what the valley
-    observables build beside the decimation (``decimation_memory``, held by the
-    engine): the extrema's masks and indices and one scale's valleys, and per walker
-    and sample the depth and the barrier, or two valley labels and their comparison."""
+    the per-sample counts of the occupation and their stack); or, if larger, what the
+    valley observables build after them beside the decimation (``decimation_memory``,
+    held by the engine): the extrema's masks and indices and one scale's valleys, and
+    per walker and sample the depth and the barrier, or two valley labels and their
+    comparison."""
     w, s, n = scene.walkers, len(scene.sample_taps), scene.n_sites
     obs = scene.observables
     sites = 8 * w * s if scene.landscape.boundary == "periodic" else 0
@@ -91,17 +92,28 @@ def position_memory(scene) -> int:
         parts.append(2 * 8 * w * s + w * s + 2 * 8 * s * s)
     if "occupation" in obs:
         parts.append(2 * 8 * s * n)
-    if any(o in obs for o in VALLEY_OBSERVABLES):
-        extrema = (2 * 8 + 2 + 3 * 8) * n * 2 // 3  # at most 2 in 3 sites are extrema
-        per_walker = 2 * 8 * w * s * ("valleys" in obs) + (2 * 8 + 1) * w * ("valley_overlap" in obs)
-        parts.append(extrema + per_walker + 8 * s * s)
-    return sites + max(parts)
+    positions = sites + max(parts) if any(o in obs for o in POSITION_OBSERVABLES) else 0
+    if not any(o in obs for o in VALLEY_OBSERVABLES):
+        return positions
+    # per extremum (half the sites of a Sinai landscape): 18 bytes of masks and indices,
+    # 34 at the first scale (every extremum alive), 12 of the previous scale's valleys,
+    # and on a ring 8 more for the barriers' neighbours; per walker the depth and barrier at
+    # every sample, or the earlier sample's labels, a later one's (on a ring with their
+    # windings: three more temporaries) and their comparison
+    ring = scene.landscape.boundary == "periodic"
+    extrema = (18 + 34 + 12 + (8 if ring else 0)) * n // 2
+    per_walker = 2 * 8 * w * s * ("valleys" in obs) + ((5 if ring else 2) * 8 + 1) * w * ("valley_overlap" in obs)
+    return max(positions, extrema + per_walker + 8 * s * s)
 
 
-def decimation_memory(scene) -> int:
-    """Bytes of the RG's decimation of the scene's landscape: 35 per site between walls,
-    where one pass suffices; 61 on a ring, with its heap."""
-    return (61 if scene.landscape.boundary == "periodic" else 35) * scene.n_sites
+def decimation_memory(scene) -> tuple[int, int]:
+    """Bytes of the RG's decimation of the scene's landscape: its peak while it runs (35
+    per site between walls, where one pass suffices; 61 on a ring, with its heap) and what
+    its result keeps (the extrema, half the sites of a Sinai landscape, and five arrays
+    per decimation: 14 per site between walls, 24 on a ring, whose arrays are views of
+    ones sized for every extremum)."""
+    ring = scene.landscape.boundary == "periodic"
+    return (61 if ring else 35) * scene.n_sites, (24 if ring else 14) * scene.n_sites
 
 
 def sites_of(unwrapped, n: int, periodic: bool):
@@ -119,6 +131,8 @@ def sites_of(unwrapped, n: int, periodic: bool):
 
 def position_observables(scene, start, unwrapped, periodic: bool) -> dict:
     """Observables built from the unwrapped positions at the samples (rows)."""
+    if not any(o in scene.observables for o in POSITION_OBSERVABLES):
+        return {}  # positions kept for the valley observables only: no sites to fold
     n = scene.n_sites
     sites = sites_of(unwrapped, n, periodic)
     data = {}

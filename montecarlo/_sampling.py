@@ -54,15 +54,17 @@ class Sampler(Engine):
 
     def memory(self, scene) -> int:
         """The walkers' state, the tables, the accumulators, the recorded positions and
-        what the observables build from them, and the decimation the valley observables
-        need (counted allocation by allocation)."""
+        what the observables build from them, with what the decimation keeps when valley
+        observables are asked; or, if larger, the decimation's own peak, which comes after
+        the accumulators and recorded positions only (counted allocation by allocation)."""
         w, s, n = scene.walkers, len(scene.sample_taps), scene.n_sites
-        total = w * (8 + 8 + 8 + 32 + self.extra_bytes_per_walker) + self.table_bytes_per_site * n
-        if any(o in scene.observables for o in VALLEY_OBSERVABLES):
-            total += decimation_memory(scene)
-        total += 2 * 8 * -(-w // BLOCK) * s
+        early = 2 * 8 * -(-w // BLOCK) * s + (8 * w * s if keeps_positions(scene) else 0)
+        total = early + w * (8 + 8 + 8 + 32 + self.extra_bytes_per_walker) + self.table_bytes_per_site * n
         if keeps_positions(scene):
-            total += 8 * w * s + position_memory(scene)
+            total += position_memory(scene)
+        if any(o in scene.observables for o in VALLEY_OBSERVABLES):
+            peak, kept = decimation_memory(scene)
+            return max(early + peak, total + kept)
         return total
 
     def run(self, scene, ls, key, progress: bool):

@@ -379,13 +379,15 @@ class RG(Engine):
         return ls.n_sites / SITES_PER_SECOND + scene.walkers * len(scene.sample_taps) / WALKER_SAMPLES_PER_SECOND
 
     def memory(self, scene) -> int:
-        """Counted allocation by allocation: the decimation (``decimation_memory``), the
-        walkers' state and basins, their bottoms at every sample, then the larger of their
-        energies (with a temporary) and what the position and valley observables build."""
+        """Counted allocation by allocation: the decimation's peak (``decimation_memory``),
+        or, if larger, what it keeps, the walkers' state and basins, their bottoms at every
+        sample, then the larger of their energies (with a temporary) and what the position
+        and valley observables build."""
         w, s = scene.walkers, len(scene.sample_taps)
-        total = decimation_memory(scene) + w * (8 + 8 + 8 + 8 + 32) + 8 * w * s
+        peak, kept = decimation_memory(scene)
+        total = kept + w * (8 + 8 + 8 + 8 + 32) + 8 * w * s
         energies = 2 * 8 * w * s + (8 * w * s if scene.landscape.boundary == "periodic" else 0)
-        return total + max(energies, position_memory(scene) if keeps_positions(scene) else 0)
+        return max(peak, total + max(energies, position_memory(scene) if keeps_positions(scene) else 0))
 
     def run(self, scene, ls, key, progress: bool, log_t0: float = DEFAULT_LOG_T0):
         stage = scene.protocol.stages()[0]

@@ -1,6 +1,8 @@
 """The valley observables ("valley_overlap", "valleys"): the labelling against a walk by
 hand, the definition in every engine, and the laws of Fisher, Le Doussal and Monthus."""
 
+import tracemalloc
+
 import numpy as np
 import pytest
 
@@ -8,6 +10,7 @@ import landscape
 import montecarlo
 from landscape import Landscape
 from montecarlo import Scene, Tapping, rg
+from montecarlo.engines import ENGINES
 
 import naive
 
@@ -158,6 +161,28 @@ def test_rg_depth_reached_from_a_uniform_start():
     assert abs(np.mean(w - 0.98 / gamma > 1) - p) < 5 * np.sqrt(p * (1 - p) / n_eff)
 
 
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+@pytest.mark.parametrize("n_sites, walkers, observables", [(500_000, 1000, ("valleys",)),  # the valleys dominate
+                                                           (10_000, 50_000, ("valley_overlap", "valleys")),
+                                                           (10_000, 50_000, ("valley_overlap",))])
+@pytest.mark.parametrize("engine", ["metropolis", "rejection_free", "rg"])
+def test_memory_estimate_within_35_percent_of_the_traced_peak(engine, n_sites, walkers, observables, boundary):
+    # as in test_engines.py (measured 0.96 .. 1.32, the rest of the margin for other seeds)
+    ls = landscape.sinai(n_sites, seed=2, boundary=boundary)
+    taps = 10**6 if engine == "rg" else 20
+    scene = Scene(landscape=ls, walkers=walkers, protocol=Tapping(temperature=1.0, taps=taps),
+                  observables=observables, samples=12, seed=1)
+    montecarlo.run(scene.replace(landscape=landscape.sinai(50, seed=2, boundary=boundary), walkers=10), engine=engine)
+    tracemalloc.start()
+    try:
+        montecarlo.run(scene, engine=engine, progress=False)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    estimate = ENGINES[engine].memory(scene)
+    assert abs(estimate / peak - 1) < 0.35, f"estimate {estimate / 1e6:.1f} MB, traced peak {peak / 1e6:.1f} MB"
+
+
 @pytest.mark.parametrize("observable", ["valley_overlap", "valleys"])
 def test_scene_refuses_valleys_where_they_are_undefined(observable):
     ls = landscape.sinai(100, seed=1)
@@ -199,15 +224,18 @@ def metropolis_valleys():
 
 
 def metropolis_aging_table():
-    """The report's table: h_eff, measured Pi +- its binomial standard error, the law."""
+    """The measured table: h = Gamma / Gamma', h_eff, Pi +- its binomial standard error
+    (walkers x landscapes), the law at h and at h_eff."""
     overlaps, _, g = metropolis_valleys()
     pi, n = overlaps.mean(axis=0), AGING_LANDSCAPES * AGING_WALKERS
-    rows = ["Gamma'  Gamma  h_eff  Pi (Metropolis)    law(h_eff)"]
+    rows = ["Gamma'  Gamma      h  h_eff  Pi (Metropolis)   law(h)  law(h_eff)"]
     for j in range(g.size):
         for i in range(j + 1, g.size):
-            h_eff = (g[i] + 2 * 0.5826) / (g[j] + 2 * 0.5826)
+            h, h_eff = g[i] / g[j], (g[i] + 2 * 0.5826) / (g[j] + 2 * 0.5826)
             se = np.sqrt(pi[j, i] * (1 - pi[j, i]) / n)
-            rows.append(f"{g[j]:6.1f} {g[i]:6.1f} {h_eff:6.3f}  {pi[j, i]:.4f} +- {se:.4f}   {float(rg.aging_law(h_eff)):.4f}")
+            law, law_eff = float(rg.aging_law(h)), float(rg.aging_law(h_eff))
+            rows.append(f"{g[j]:6.1f} {g[i]:6.1f} {h:6.3f} {h_eff:6.3f}  {pi[j, i]:.4f} +- {se:.4f}  "
+                        f"{law:.4f}  {law_eff:.4f}")
     return "\n".join(rows)
 
 
@@ -221,10 +249,9 @@ def test_metropolis_walkers_keep_their_valley_by_the_aging_law(sampled):
     """Pi(h_eff) of Fisher, Le Doussal and Monthus, h_eff = (Gamma + 1.165) / (Gamma' + 1.165)
     the lattice's (test_rg.py). Tolerance: 5 binomial standard errors over walkers x
     landscapes plus a systematic allowance of 0.05. Basis: measured with these seeds, Pi
-    exceeds the law by 0.030 to 0.037 at every pair with Gamma' = 4 .. 9 (by about 0.045 at
-    Gamma' = 2, 3, left out: Gamma' not >> step, T), slowly shrinking as Gamma' grows (0.037
-    at Gamma' = 4, h_eff 1.19; 0.031 at Gamma' = 8, h_eff 1.22): the law is asymptotic, and
-    a Metropolis walker is spread thermally about its bottom, not on it."""
+    exceeds the law by 0.025 to 0.043 at every pair with Gamma' = 4 .. 9, with no clear
+    trend in Gamma' or h (Gamma' = 2, 3 are left out: not >> step, T): the law is
+    asymptotic, and a Metropolis walker is spread thermally about its bottom, not on it."""
     overlaps, _, g = sampled
     pi, n = overlaps.mean(axis=0), AGING_LANDSCAPES * AGING_WALKERS
     for j in np.flatnonzero(g >= 4.0):
@@ -239,8 +266,10 @@ def test_metropolis_walkers_keep_their_valley_by_the_aging_law(sampled):
 def test_metropolis_depth_reached_from_a_uniform_start(sampled):
     """Mean V(start) - V(bottom of the walker's Gamma-valley) against (4/3) Gamma + 0.98 step.
     Tolerance: 5 standard errors over the walkers plus a systematic allowance of 1.0 step.
-    Basis: measured with these seeds, Metropolis exceeds it by 0.55 to 0.75 at Gamma = 4 .. 10
-    (0.57 at 10), as walkers that crossed a higher barrier than Gamma sit in deeper valleys."""
+    Basis: measured with these seeds, Metropolis exceeds it by 0.55 to 0.73 at Gamma = 4 .. 10
+    (0.57 at 10; standard errors 0.05 to 0.13 over walkers, about 1.6 times more over the
+    3000 valleys that hold the 8000 walkers at Gamma = 10, which the allowance covers):
+    walkers that crossed a higher barrier than Gamma sit in deeper valleys."""
     _, depth, g = sampled
     for j in np.flatnonzero(g >= 4.0):
         se = depth[j].std() / np.sqrt(depth.shape[1])
