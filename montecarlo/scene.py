@@ -64,7 +64,8 @@ class Scene:
         temperature stage (a Tapping protocol: the scale is ambiguous across
         stages) and no equal neighbouring energies (the valleys' extrema are
         undefined there; a recipe's realizations are checked when each is run,
-        before its walkers move).
+        before its walkers move). With a quench they are measured at the same
+        scale, though the RG's laws do not hold there.
     samples : int, sequence of int or None
         An int n: n distinct log-spaced taps including 0 and the last; a
         sequence: those taps (0 = the initial state); None: the protocol's

@@ -112,6 +112,14 @@ def test_engines_give_the_valley_observables_of_their_positions(engine):
         assert ds[name].attrs["units"] == landscape.ENERGY_UNITS and ds[name].attrs["long_name"]
 
 
+def test_rg_valleys_follow_its_log_t0():
+    scene = Scene(landscape=landscape.sinai(500, seed=1), walkers=20, protocol=Tapping(temperature=0.5, taps=10**6),
+                  samples=[10**3, 10**6], seed=1, observables=("valley_overlap",))
+    ds = montecarlo.run(scene, engine="rg", log_t0=2.0)
+    assert ds.attrs["valley_log_t0"] == ds.attrs["rg_log_t0"] == 2.0
+    np.testing.assert_allclose(ds.valley_scale, 0.5 * (np.log([1e3, 1e6]) - 2.0))
+
+
 def test_on_a_ring_going_round_leaves_the_valley():
     # one valley at the last sample's scale: walkers that went round are in another copy
     ls = landscape.sinai(12, seed=1, boundary="periodic", step=0.3)
