@@ -248,3 +248,26 @@ def rest_chain_rows(left, right, periodic, steps, via_left, via_right, rest, res
         for o in range(k, width):
             cols[a, o] = -1
 
+
+
+@njit(cache=True)
+def rest_chain_closure(reach_left, reach_right, periodic, lo, hi):
+    """``lo[a] .. hi[a]`` (rest indices, unwrapped on a ring): an interval that holds
+    every rest site the rest chain can carry a walker to from rest site a, at any power.
+    One tap from b reaches at most ``b - reach_left[b] .. b + reach_right[b]``; the
+    interval grows over the reaches of the sites it holds until it holds them all, each
+    site scanned once (or spans the ring)."""
+    m = reach_left.size
+    for a in range(m):
+        low, high = a - reach_left[a], a + reach_right[a]
+        i, k = a - 1, a + 1  # next sites to scan on either side
+        while (i >= low or k <= high) and high - low + 1 < m:
+            if k <= high:
+                b, k = k, k + 1
+            else:
+                b, i = i, i - 1
+            low = min(low, b - reach_left[b % m])
+            high = max(high, b + reach_right[b % m])
+            if not periodic:
+                low, high = max(low, 0), min(high, m - 1)
+        lo[a], hi[a] = low, high

@@ -55,10 +55,54 @@ the largest one is noise of that size (the engine clips the rare negative ones t
 The energy variance is the two-pass sum ``sum p (V - E)^2`` (no cancellation), so it
 inherits that error: about 1e-14 times the squared energy range at worst.
 
-With ``quench=True`` a tap is not a power of one tridiagonal matrix: the engine then
-propagates tap by tap (``steps_per_tap`` steps and the quench's descent map), exact but
-with a cost that grows with the number of taps; runs that would exceed
-``QUENCH_BUDGET`` site-updates are refused before they start.
+Quenched taps: the rest chain
+-----------------------------
+With ``quench=True`` a tap is not a power of one tridiagonal matrix. After a quenched
+tap every walker rests on a *rest site* (no strictly lower neighbour: about a quarter of
+a Sinai landscape's sites), so from the second tap on the chain lives on the rest sites:
+one tap is the Markov matrix ``M[a, b]``, the chance that a walker resting at a rests at
+b after ``steps_per_tap`` steps and the descent (``kernels.descent_targets``, half to
+each side of a local maximum). A row is one site's propagation on the window of sites it
+can reach (direct steps below 32 steps per tap, the contour beyond); the descent map is
+monotone, so a row spans at most ``2 steps_per_tap + 3`` consecutive rest sites. The
+stage's first tap is propagated tap by tap (from any start); tap k is then
+``p_1 M^(k - 1)``, from the powers ``M^(2^j)``: each power serves every sample with
+bit j set, then is squared, so 1e9 taps cost 29 squarings and about 50 x 30 products
+with a vector, not 1e9 taps.
+
+Squarings are sparse (scipy CSR) and turn dense (BLAS) past ``DENSE_FILL`` = 20 % of
+the entries; entries below ``REST_CHAIN_DROP`` = 1e-18 of their row's sum are dropped
+(and so are a product vector's entries below 1e-18 of its sum). Measured before the
+choice (``benchmarks/quenched_tapping.py``, 1e4 Sinai sites, T = 1, 2510 rest sites,
+2 threads): a dense squaring takes 0.76 s, so 29 of them 22 s, whatever the steps per
+tap; sparse squarings with the drop take 0.01 s in all at one step per tap (a walker
+leaves a minimum only over an adjacent maximum: M stays nearly diagonal), 0.16 s at 4,
+10 s at 32 (rows up to 20 % full), and without the drop the rows only grow (12.6 s at
+32 with a drop of 1e-25).
+
+Accuracy: dropping only lowers entries, so the computed powers are entrywise below the
+exact ones and the error of a sample is the probability mass it lost, whatever the
+drop. That mass is bounded during the run: a power whose rows lost at most b_j gives a
+square that lost at most ``2 b_j + d_j`` (d_j the largest mass dropped from a row), a
+product adds its power's bound and its own drop, and the largest bound over the
+samples is the result's attr ``exact_rest_chain_bound`` (an l1 bound on the site
+distribution: the mean energy is off by at most the bound times the energy range).
+Measured: 1.5e-11 for 1e9 taps on 1e4 sites at one step per tap, 4e-10 at 4, 2.6e-9 at
+32; against tap by tap (``tests/test_rest_chain.py``, 48 to 70 sites, both boundaries,
+T = 0.3 to 3, 1 to 40 steps per tap, 4000 to 16000 taps, a uniform, one-site and
+empirical start, multi-stage protocols) site probabilities and the mean energy agree to
+1e-10 absolute (direct rows to about 1e-14, contour rows to about 1e-12), and the
+samplers agree within 5 standard errors. Rounding makes the total mass drift by about
+1e-16 per tap (3e-7 after 1e9 taps, tap by tap as well); observables are normalised by
+the total.
+
+Where it ends: the estimate (``rest_chain_estimate``) is an upper bound that takes
+every row to fill its band within its block: tight at one step per tap, 100 to 200 times
+too high at a few steps per tap (where the drop keeps the rows narrow). A stage uses the
+rest chain when that bound is below tap by tap's time (``QUENCHED_SITE_UPDATES_PER_SECOND``)
+and its arrays fit in memory; stages that both ways would take beyond ``QUENCH_SECONDS``
+are refused before they start. Dense squarings cost ``n_rest^3``: at 32 steps per tap
+1e4 sites take about 10 s, 1e5 sites (25000 rest sites, 10 GB dense) are out of reach.
 """
 
 from __future__ import annotations
@@ -264,9 +308,9 @@ def _square(power):
 
 
 def _rest_chain_shape(landscape, steps_per_tap: int):
-    """The rest sites, the size of the block each belongs to (a run of rest sites a walker
-    can pass between, taking every move as possible: M^k never joins two blocks) and the
-    farthest a row of M reaches (in rest sites), from the descent map alone."""
+    """The rest sites, how many of them the powers of M can fill in each row (at most:
+    the rest sites a walker from that row's site can ever reach, taking every move as
+    possible) and the farthest one tap reaches (in rest sites), from the descent map."""
     n, periodic = landscape.n_sites, landscape.boundary == "periodic"
     via_left, via_right = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     kernels.descent_targets(landscape.energy, periodic, via_left, via_right)
@@ -280,16 +324,12 @@ def _rest_chain_shape(landscape, steps_per_tap: int):
     first, last = rest - steps_per_tap, rest + steps_per_tap
     if not periodic:
         first, last = np.maximum(first, 0), np.minimum(last, n - 1)
+    # the descent map is monotone: a tap ends between the ends of its window's first and last sites
     reach_left = (np.arange(n_rest) - index[via_left[first % n]]) % n_rest
     reach_right = (index[via_right[last % n]] - np.arange(n_rest)) % n_rest
-    reach = int(max(reach_left.max(), reach_right.max()))
-    linked = (reach_right >= 1) | (np.roll(reach_left, -1) >= 1)  # rest site a with a + 1
-    if periodic and linked.all():
-        return rest, np.full(n_rest, n_rest), reach
-    shift = int(np.flatnonzero(~linked)[0]) + 1 if periodic else 0  # a ring starts after a break
-    breaks = np.flatnonzero(~np.roll(linked, -shift)[:-1])
-    sizes = np.diff(np.concatenate([[-1], breaks, [n_rest - 1]]))
-    return rest, np.roll(np.repeat(sizes, sizes), shift), reach
+    lo, hi = np.empty(n_rest, dtype=np.int64), np.empty(n_rest, dtype=np.int64)
+    kernels.rest_chain_closure(reach_left, reach_right, periodic, lo, hi)
+    return rest, np.minimum(hi - lo + 1, n_rest), int(max(reach_left.max(), reach_right.max()))
 
 
 def rest_chain_estimate(landscape, stage, targets: int) -> tuple[float, int]:
@@ -297,13 +337,11 @@ def rest_chain_estimate(landscape, stage, targets: int) -> tuple[float, int]:
     rest chain on ``landscape`` (a Landscape): its rows, ``log2(taps)`` squarings and the
     targets' products.
 
-    An upper bound: a row of ``M^(2^j)`` is taken to fill the rest sites of its block
-    within ``2^j`` times the farthest a row of M reaches; a squaring costs the sum of its
-    rows' squared widths in sparse multiply-adds, or ``n_rest^3`` dense ones once fuller
-    than ``DENSE_FILL``. Tight for one step per tap (a walker leaves a minimum only over
-    an adjacent maximum, so the blocks stay small); for more steps per tap the drop keeps
-    the rows far narrower than the band (measured on 1e4 Sinai sites at T = 1, 1e9
-    taps: 0.5 s against 89 s estimated at 4 steps per tap, 10 s against 100 s at 32)."""
+    An upper bound: a row of ``M^(2^j)`` is taken to fill the rest sites its walker can
+    reach at all, up to ``2^j`` times the farthest one tap goes; a squaring costs the sum
+    of its rows' squared widths in sparse multiply-adds, or ``n_rest^3`` dense ones once
+    fuller than ``DENSE_FILL``. With few steps per tap most minima are traps a walker
+    never leaves (it must pass the maximum within the tap), so the rows stay narrow."""
     rest, block, reach = _rest_chain_shape(landscape, stage.steps_per_tap)
     n, n_rest, spt = landscape.n_sites, rest.size, stage.steps_per_tap
     width = min(n_rest, 2 * spt + 3)
