@@ -16,6 +16,7 @@ from .jamming import (P_STAR_THRESHOLD, cyclic_histories, cyclic_history, fit_sh
                       shear_jamming_series, fit_stretched_exponential, jamming_points,
                       shear_jamming_strain, shear_law)
 from .reference import load_reference, save_reference
+from .calibration import calibrate, shear_comparison
 
 __all__ = [
     "Material", "SAFETY_FACTOR", "Packing", "random_packing", "sphere_volume", "volume_fraction",
@@ -25,5 +26,5 @@ __all__ = [
     "cyclic_histories",
     "fit_stretched_exponential", "fit_shear_law", "shear_law",
     "shear_jamming_series",
-    "load_reference", "save_reference",
+    "load_reference", "save_reference", "calibrate", "shear_comparison",
 ]

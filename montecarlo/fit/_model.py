@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import logging
 import numbers
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import xarray as xr
@@ -60,6 +60,10 @@ _INTEGER_STEP = 0.25
 #: Iterations of one least-squares fit: a degenerate direction would otherwise be walked
 #: along for hundreds (each costs one run per curve and parameter).
 _MAX_ITERATIONS = 40
+#: The starting grid (see ``_grid_start``): points per parameter, up to this many parameters.
+_GRID_POINTS = 5
+_GRID_POINTS_1D = 9
+_GRID_DIMENSIONS = 3
 _ENDS = ("rho_loose", "rho_dense")
 _LOG_SCALED = {"step", "temperature_ref", "steps_per_tap", "n_sites"}
 _DISCRETE = ("steps_per_tap", "n_sites", "quench")
@@ -160,7 +164,9 @@ def model(data: xr.DataArray, scene: Scene, free: dict, *, sigma=None, dim: str 
     ends solved exactly at every evaluation; integer ones (``steps_per_tap``, ``n_sites``)
     and ``quench`` are profiled: the continuous fit is repeated for each of up to
     ``candidates`` log-spaced values in their bounds, and the best is kept (the profile is
-    in the result). The exact engine ("auto" picks it where it applies) has no noise, so
+    in the result). Without ``p0`` the search starts from the best point of a coarse grid
+    over the bounds (9 points for one parameter, 5 per parameter for up to 3) and the scene's
+    values; the power map starts from a power law through per-curve temperatures. The exact engine ("auto" picks it where it applies) has no noise, so
     the objective is smooth; with a sampling engine every evaluation uses the scene's seed
     (common random numbers) and the sampling variance of the model's curve is added to
     ``sigma**2`` in the weights.
@@ -240,7 +246,12 @@ def model(data: xr.DataArray, scene: Scene, free: dict, *, sigma=None, dim: str 
     if progress is None:
         progress = len(combos) > 1
     best, profile = None, []
-    start = problem.start
+    if p0:
+        start = problem.start
+    elif problem.temperature_map == "power" and "temperature_ref" in problem.continuous:
+        start = _power_start(problem, combos[0])
+    else:
+        start = _grid_start(problem, combos[0])
     with progress_bar(len(combos), "model fit", bool(progress), unit="candidate") as bar:
         for combo in combos:
             trial = _fit_continuous(problem, combo, start)
@@ -250,6 +261,44 @@ def model(data: xr.DataArray, scene: Scene, free: dict, *, sigma=None, dim: str 
                 start = trial["u"]
             bar.update()
     return _result(data, problem, best, combos, np.array(profile), dim)
+
+
+def _grid_start(problem: _Problem, combo: dict) -> np.ndarray:
+    """The best of a coarse grid over the continuous parameters' bounds, and the scene's values.
+
+    The model's curves are not monotone in the temperature (a hotter walker compacts faster
+    but rests looser), so one local search from one point can end in the wrong valley.
+    """
+    n = len(problem.continuous)
+    if n == 0 or n > _GRID_DIMENSIONS:
+        return problem.start
+    k = _GRID_POINTS_1D if n == 1 else _GRID_POINTS
+    axes = [lo + (np.arange(k) + 0.5) / k * (hi - lo) for lo, hi in zip(problem.lower, problem.upper)]
+    points = [problem.start] + [np.array(p) for p in itertools.product(*axes)]
+    cost = [float((_evaluate(problem, _values(problem, u, combo))["residual"] ** 2).sum()) for u in points]
+    return points[int(np.argmin(cost))]
+
+
+def _power_start(problem: _Problem, combo: dict) -> np.ndarray:
+    """A start for the power map near the right valley: one temperature for all curves
+    (with the map's ends), then each curve's own temperature with those ends held, then
+    the power law through them (least squares in ln T against ln amplitude)."""
+    j = problem.continuous.index("temperature_ref")
+    bounds = dict(lower=problem.lower[j:j + 1], upper=problem.upper[j:j + 1], start=problem.start[j:j + 1])
+    shared = replace(problem, temperature_map="shared", continuous=["temperature"], **bounds)
+    lo, hi = _fit_continuous(shared, combo, _grid_start(shared, combo))["ends"]
+    temperatures = []
+    for k in range(problem.y.shape[0]):
+        one = replace(shared, y=problem.y[k:k + 1], curve_values=problem.curve_values[k:k + 1],
+                      sigma=None if problem.sigma is None else problem.sigma[k:k + 1],
+                      ends_fixed={"rho_loose": lo, "rho_dense": hi})
+        temperatures.append(_fit_continuous(one, combo, _grid_start(one, combo))["values"]["temperature"])
+    slope, intercept = np.polyfit(np.log(problem.curve_values / problem.curve_ref), np.log(temperatures), 1)
+    start = problem.start.copy()
+    start[j] = intercept
+    if "temperature_exponent" in problem.continuous:
+        start[problem.continuous.index("temperature_exponent")] = slope
+    return np.clip(start, problem.lower, problem.upper)
 
 
 def _setup(data, scene, free, sigma, dim, temperature_map, fixed, p0, engine, candidates) -> _Problem:
@@ -465,24 +514,28 @@ def _fit_continuous(problem: _Problem, combo: dict, start) -> dict:
     if not problem.continuous:
         u, status, message = np.array([]), 1, "no continuous parameter"
     else:
-        start = np.clip(start, problem.lower, problem.upper)
         h = _SAMPLED_STEP if problem.sampled else _EXACT_STEP
+        # scipy's trust region starts with a radius |x0|: it is searched in x = u - lower + 1,
+        # never near 0 (at ln T = 1e-15 the radius would be 1e-15 and the search would stall).
+        shift = 1.0 - problem.lower
+        upper = problem.upper + shift
 
         def residual(x):
-            return _evaluate(problem, _values(problem, x, combo))["residual"].ravel()
+            return _evaluate(problem, _values(problem, x - shift, combo))["residual"].ravel()
 
-        def jacobian(x):  # forward differences of our own step (scipy's is relative to x, 0 at T = 1)
+        def jacobian(x):  # forward differences of our own step (scipy's is relative to x)
             base = residual(x)
             columns = []
             for j in range(x.size):
                 moved = x.copy()
-                moved[j] += h if moved[j] + h <= problem.upper[j] else -h
+                moved[j] += h if moved[j] + h <= upper[j] else -h
                 columns.append((residual(moved) - base) / (moved[j] - x[j]))
             return np.stack(columns, axis=1)
 
-        out = least_squares(residual, start, jac=jacobian, bounds=(problem.lower, problem.upper), method="trf",
+        x0 = np.clip(start, problem.lower, problem.upper) + shift
+        out = least_squares(residual, x0, jac=jacobian, bounds=(np.ones_like(x0), upper), method="trf",
                             x_scale="jac", max_nfev=_MAX_ITERATIONS)
-        u, status, message = out.x, out.status, out.message
+        u, status, message = out.x - shift, out.status, out.message
         logger.debug("model fit at %s: %d evaluations, %s", combo, out.nfev, out.message)
     values = _values(problem, u, combo)
     point = _evaluate(problem, values)
