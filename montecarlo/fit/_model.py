@@ -708,7 +708,6 @@ def _result(data, problem: _Problem, best: dict, combos, profile, dim) -> xr.Dat
         transform[reported.index("rho_dense"), names.index("rho_loose")] = 1.0
         transform[reported.index("rho_dense"), names.index("ln_scale")] = hi - lo
     covariance = transform @ cov_a @ transform.T
-    analysed = transform.any(axis=1)
     bad = np.zeros(len(reported), dtype=bool)
     for i in range(len(reported)):
         bad[i] = bool(np.any(undetermined & (transform[i] != 0)))
