@@ -273,11 +273,11 @@ def cyclic_histories(packings, *, phi_min: float, phi_max, cycles: int,
     Examples
     --------
     >>> from dem_link import random_packing
-    >>> starts = [random_packing(n_spheres=64, phi=0.5, seed=s) for s in (1, 2)]
-    >>> hist, traces = cyclic_histories(starts, phi_min=0.5, phi_max=0.56, cycles=1,
-    ...                                 strain_rate=2e4)  # doctest: +SKIP
-    >>> hist["phi_J"].dims, hist["phi_J_stderr"].dims  # doctest: +SKIP
-    (('phi_max', 'packing', 'cycle'), ('phi_max', 'cycle'))
+    >>> starts = [random_packing(n_spheres=64, phi=0.4, seed=s) for s in (1, 2)]
+    >>> hist, traces = cyclic_histories(starts, phi_min=0.4, phi_max=0.7, cycles=1,
+    ...                                 strain_rate=5e4)
+    >>> hist["phi_J"].dims, hist["phi_J_stderr"].dims, len(traces)
+    (('phi_max', 'packing', 'cycle'), ('phi_max', 'cycle'), 2)
     """
     packings = list(packings)
     if not packings:
@@ -394,7 +394,9 @@ def fit_stretched_exponential(history: xr.Dataset, *, sigma=None, fixed: dict | 
     history : xarray.Dataset
         ``phi_J`` [1] over ``cycle`` (and e.g. ``phi_max``), as from :func:`jamming_points`
         or :func:`cyclic_history`, finite; with error bars, the standard error of each
-        phi_J in ``phi_J_stderr`` [1].
+        phi_J in ``phi_J_stderr`` [1] (used only when over the dimensions of ``phi_J``:
+        that of :func:`cyclic_histories`, of the mean over the packings, is not the
+        error of each packing's phi_J).
     sigma : float or xarray.DataArray, optional
         Standard error of each phi_J [1], in place of ``phi_J_stderr``. With neither,
         every value weighs 1 and the errors come from the scatter about the fit.
@@ -417,9 +419,13 @@ def fit_stretched_exponential(history: xr.Dataset, *, sigma=None, fixed: dict | 
     Examples
     --------
     >>> from dem_link import load_reference
-    >>> fit = fit_stretched_exponential(load_reference(), fixed={"tau": 1.0, "beta": 0.3})
+    >>> ref = load_reference()
+    >>> fit = fit_stretched_exponential(ref, fixed={"tau": 1.0, "beta": 0.3})
     >>> fit.value.dims, bool(fit.converged.all())
-    (('phi_max', 'parameter'), True)
+    (('phi_max', 'packing', 'parameter'), True)
+    >>> mean = ref[["phi_J_mean", "phi_J_stderr"]].rename(phi_J_mean="phi_J")
+    >>> fit_stretched_exponential(mean, fixed={"beta": 0.3}).value.dims
+    ('phi_max', 'parameter')
     """
     if not isinstance(history, xr.Dataset):
         raise TypeError(f"history must be an xarray.Dataset, got {type(history).__name__}")
@@ -435,7 +441,10 @@ def fit_stretched_exponential(history: xr.Dataset, *, sigma=None, fixed: dict | 
         raise ValueError(f"history['phi_J'] must be finite to fit, got NaN (no jamming point) "
                          f"at cycle(s) {cycles}: select the cycles to fit, e.g. "
                          "history.sel(cycle=...)")
-    if sigma is None and "phi_J_stderr" in history:
+    if (sigma is None and "phi_J_stderr" in history
+            and set(history["phi_J_stderr"].dims) == set(phi_j.dims)):
+        # the error of each phi_J; not that of a mean over a dimension phi_J still has
+        # (the phi_J_stderr of cyclic_histories, over the packings)
         sigma = history["phi_J_stderr"]
     result = kww(phi_j, dim="cycle", sigma=sigma, p0=p0, fixed=fixed,
                  bounds=_merged("bounds", _KWW_BOUNDS, bounds))

@@ -16,10 +16,13 @@ Parameters (recorded in the file's attrs ``parameters``, ``script_parameters`` a
   (trace_* over (phi_max, sample)) are those of packing 0 only, which keeps the
   file small (about 1 MB).
   Shear-jamming series (variables shear_*): every prepared packing brought to
-  phi in (0.62, 0.63, 0.635, 0.64, 0.645) (1000 1/s, 20000 relaxation steps),
-  then sheared at constant volume at a deviatoric strain rate of 1000 1/s up to
-  a deviatoric strain of 0.5 (dem_link.shear_jamming_series): shear_eps_sj over
-  (shear_phi, packing), its mean and standard error over the packings.
+  phi in (0.62, 0.63, 0.635, 0.64, 0.645, 0.65) (1000 1/s), relaxed 100000 steps
+  (2e-4 s; after the default 20000, p* is still about 1.3e-5 at 0.64, above the
+  threshold, and the shear would count as jammed at once: after 100000 it is about
+  5e-8), then sheared at constant volume at a deviatoric strain rate of 1000 1/s up
+  to a deviatoric strain of 0.5 (dem_link.shear_jamming_series): shear_eps_sj over
+  (shear_phi, packing), NaN where not jammed by 0.5, its mean and standard error
+  over the packings.
 
 Why these numbers: all of it must run in about 35 minutes on one numba thread
 (about 1.2e7 particle-steps/s dense, measured here: one cycle to 0.80, 131 633
@@ -68,7 +71,8 @@ PARAMS = dict(n_spheres=500, seeds=(2024, 2025, 2026), phi_start=0.3, phi_min=0.
               unload_strain_rate=1000.0, sample_every=200)
 
 #: The shear-jamming series of every prepared packing (dem_link.shear_jamming_series).
-SHEAR = dict(phi=(0.62, 0.63, 0.635, 0.64, 0.645), strain_rate=1000.0, max_strain=0.5)
+SHEAR = dict(phi=(0.62, 0.63, 0.635, 0.64, 0.645, 0.65), strain_rate=1000.0, max_strain=0.5,
+             relax_steps=100000)
 
 
 def start(prm: dict, seed: int) -> dem_link.Packing:
