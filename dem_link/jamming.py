@@ -140,15 +140,16 @@ def shear_jamming_strain(trace: xr.Dataset, *, threshold: float = P_STAR_THRESHO
 
 
 def _resumed(checkpoint: str, packing: Packing, protocol: CyclicCompression, *,
-             progress: bool):
+             sample_every: int, dt: float | None, progress: bool):
     """The run of the file ``checkpoint``, continued; refused if not ``protocol`` on ``packing``."""
     meta, _, _, radius, _ = _read_checkpoint(checkpoint)
-    found = (meta["protocol"], meta["seed_entropy"], len(radius))
-    wanted = (protocol.to_dict(), packing.seed_entropy, packing.n_spheres)
+    found = (meta["protocol"], meta["seed_entropy"], len(radius),
+             meta["config"]["sample_every"], meta["dt"] if dt is not None else None)
+    wanted = (protocol.to_dict(), packing.seed_entropy, packing.n_spheres, sample_every, dt)
     if json.loads(json.dumps(found)) != json.loads(json.dumps(wanted)):
         raise ValueError(f"checkpoint {checkpoint} holds another run (protocol, seed, "
-                         f"n_spheres) {found}, not {wanted}: delete it or change "
-                         "checkpoint_prefix")
+                         f"n_spheres, sample_every, dt) {found}, not {wanted}: delete it "
+                         "or change checkpoint_prefix")
     log.info("continuing the checkpointed run %s", checkpoint)
     return resume(checkpoint, progress=progress)
 
@@ -187,9 +188,10 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
         Show a progress bar.
     checkpoint_prefix : str or None
         Checkpoint each amplitude's run to ``<prefix>_<phi_max>.npz``. A checkpoint
-        already there of the same run (protocol, start's seed and sphere count) is
-        continued by :func:`dem_link.resume`, bit for bit, so an interrupted call
-        loses nothing when called again (a finished run is read at once).
+        already there of the same run (protocol, start's seed and sphere count,
+        ``sample_every``, ``dt`` if given) is continued by :func:`dem_link.resume`,
+        bit for bit, so an interrupted call loses nothing when called again (a
+        finished run is read at once).
 
     Returns
     -------
@@ -211,7 +213,8 @@ def cyclic_history(packing: Packing, *, phi_min: float, phi_max, cycles: int,
                                   unload_strain_rate=unload_strain_rate)
         ck = None if checkpoint_prefix is None else f"{checkpoint_prefix}_{a:.4f}.npz"
         if ck is not None and Path(ck).exists():
-            res = _resumed(ck, packing, proto, progress=progress)
+            res = _resumed(ck, packing, proto, sample_every=sample_every, dt=dt,
+                           progress=progress)
         else:
             res = run(packing, proto, dt=dt, sample_every=sample_every, progress=progress,
                       checkpoint=ck)
