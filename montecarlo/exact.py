@@ -63,7 +63,7 @@ a Sinai landscape's sites), so from the second tap on the chain lives on the res
 one tap is the Markov matrix ``M[a, b]``, the chance that a walker resting at a rests at
 b after ``steps_per_tap`` steps and the descent (``kernels.descent_targets``, half to
 each side of a local maximum). A row is one site's propagation on the window of sites it
-can reach (direct steps below 32 steps per tap, the contour beyond); the descent map is
+can reach (direct steps below 1024 steps per tap, the contour beyond); the descent map is
 monotone, so a row spans at most ``2 steps_per_tap + 3`` consecutive rest sites. The
 stage's first tap is propagated tap by tap (from any start); tap k is then
 ``p_1 M^(k - 1)``, from the powers ``M^(2^j)``: each power serves every sample with
@@ -72,13 +72,15 @@ with a vector, not 1e9 taps.
 
 Squarings are sparse (scipy CSR) and turn dense (BLAS) past ``DENSE_FILL`` = 20 % of
 the entries; entries below ``REST_CHAIN_DROP`` = 1e-18 of their row's sum are dropped
-(and so are a product vector's entries below 1e-18 of its sum). Measured before the
-choice (``benchmarks/quenched_tapping.py``, 1e4 Sinai sites, T = 1, 2510 rest sites,
-2 threads): a dense squaring takes 0.76 s, so 29 of them 22 s, whatever the steps per
-tap; sparse squarings with the drop take 0.01 s in all at one step per tap (a walker
-leaves a minimum only over an adjacent maximum: M stays nearly diagonal), 0.16 s at 4,
-10 s at 32 (rows up to 20 % full), and without the drop the rows only grow (12.6 s at
-32 with a drop of 1e-25).
+(and so are a product vector's entries below 1e-18 of its sum, which also keeps slow
+subnormal numbers out). Measured before the choice (``benchmarks/quenched_tapping.py``
+and its prototype; 1e4 Sinai sites, T = 1, 2510 rest sites, 1e9 taps, 2 threads, load
+about 1 to 4): a dense squaring takes 0.76 s, 29 of them 17 to 25 s whatever the steps
+per tap; sparse squarings take 0.01 to 0.06 s in all at one step per tap and 0.2 to
+0.3 s at 4, with or without the drop (most minima are traps a walker cannot leave in
+so few steps: it must pass the adjacent maximum within the tap, so M's powers stay
+narrow), and at 32 steps per tap 10 to 28 s with the drop, 12.6 s with a drop of
+1e-25 and 67 s without (the rows fill up).
 
 Accuracy: dropping only lowers entries, so the computed powers are entrywise below the
 exact ones and the error of a sample is the probability mass it lost, whatever the
@@ -89,20 +91,22 @@ samples is the result's attr ``exact_rest_chain_bound`` (an l1 bound on the site
 distribution: the mean energy is off by at most the bound times the energy range).
 Measured: 1.5e-11 for 1e9 taps on 1e4 sites at one step per tap, 4e-10 at 4, 2.6e-9 at
 32; against tap by tap (``tests/test_rest_chain.py``, 48 to 70 sites, both boundaries,
-T = 0.3 to 3, 1 to 40 steps per tap, 4000 to 16000 taps, a uniform, one-site and
+T = 0.3 to 3, 1 to 1100 steps per tap, 600 to 18000 taps, a uniform, one-site and
 empirical start, multi-stage protocols) site probabilities and the mean energy agree to
-1e-10 absolute (direct rows to about 1e-14, contour rows to about 1e-12), and the
-samplers agree within 5 standard errors. Rounding makes the total mass drift by about
-1e-16 per tap (3e-7 after 1e9 taps, tap by tap as well); observables are normalised by
-the total.
+1e-10 absolute (measured: 5e-13 in a site probability and 7e-13 in the mean energy with
+direct rows, 2e-11 and 4e-11 with contour rows at 1100 steps per tap), and the
+samplers agree within 5 standard errors (measured: 1.7 at most). Rounding makes the total mass drift by about 1e-16 per tap (3e-7
+after 1e9 taps, tap by tap as well); observables are normalised by the total.
 
-Where it ends: the estimate (``rest_chain_estimate``) is an upper bound that takes
-every row to fill its band within its block: tight at one step per tap, 100 to 200 times
-too high at a few steps per tap (where the drop keeps the rows narrow). A stage uses the
-rest chain when that bound is below tap by tap's time (``QUENCHED_SITE_UPDATES_PER_SECOND``)
-and its arrays fit in memory; stages that both ways would take beyond ``QUENCH_SECONDS``
-are refused before they start. Dense squarings cost ``n_rest^3``: at 32 steps per tap
-1e4 sites take about 10 s, 1e5 sites (25000 rest sites, 10 GB dense) are out of reach.
+Where it ends: the estimate (``rest_chain_estimate``) is an upper bound that fills every
+row of a power with the rest sites its walker can ever reach: measured against the runs
+above, 0.06 s for 0.06 s at one step per tap, 1.0 s for 0.27 s at 4, 62 s for 14 s at 32
+(so "auto" picks the exact engine for the first two). A stage uses the rest chain when
+that bound is below tap by tap's time (``QUENCHED_SITE_UPDATES_PER_SECOND``) and its
+arrays fit in memory; a stage that both ways would take beyond ``QUENCH_SECONDS`` is
+refused before it starts. Dense squarings cost ``n_rest^3``: at 32 steps per tap 1e4
+sites take 10 to 30 s, 1e5 sites (25000 rest sites, 10 GB dense) are out of reach,
+while at one step per tap 1e5 sites take 1 to 2 s.
 """
 
 from __future__ import annotations
@@ -122,7 +126,8 @@ from .schedules import segments
 
 __all__ = ["Exact", "Propagator", "RestChain", "DIRECT_STEPS", "QUENCH_SECONDS", "METHOD", "cost",
            "propagation_cost", "rest_chain_estimate", "REST_CHAIN_DROP", "DENSE_FILL", "SITE_UPDATES_PER_SECOND",
-           "QUENCHED_SITE_UPDATES_PER_SECOND", "SPARSE_MULTIPLY_ADDS_PER_SECOND", "DENSE_MULTIPLY_ADDS_PER_SECOND"]
+           "QUENCHED_SITE_UPDATES_PER_SECOND", "SPARSE_MULTIPLY_ADDS_PER_SECOND", "DENSE_MULTIPLY_ADDS_PER_SECOND",
+           "CONTOUR_ROW_SECONDS", "CONTOUR_ROW_SITE_UPDATES_PER_SECOND", "ROW_DIRECT_STEPS"]
 
 #: Recorded in the result's attrs.
 METHOD = ("direct steps below 32 steps, else Talbot contour integral (24 nodes) of p Q^m, Q = P^2; "
@@ -131,6 +136,10 @@ METHOD = ("direct steps below 32 steps, else Talbot contour integral (24 nodes) 
 
 #: Below this many steps the distribution is stepped directly (the contour needs m >= 16).
 DIRECT_STEPS = 32
+#: Below this many steps per tap the rest chain's rows are stepped directly, all rows
+#: in one parallel kernel: on 1e4 Sinai sites 0.02 s at 32 steps, 0.35 s at 200, 9.4 s
+#: at 1000 (the contour, one window at a time: 5.7 s at 200 steps, 2 ms a row and more).
+ROW_DIRECT_STEPS = 1024
 #: Longest quenched stage [s] the engine starts, by the cheaper of its two ways (the old
 #: budget of 1e11 tap-by-tap site-updates at 2.1e8 per second: about 8 min).
 QUENCH_SECONDS = 480.0
@@ -142,12 +151,14 @@ REST_CHAIN_DROP = 1e-18
 DENSE_FILL = 0.2
 #: Measured on 2 threads of a 2-core machine: contour solves (2^20 sites,
 #: ``benchmarks/time_vs_error.py``), quenched taps (1e4 sites), the rest chain's sparse
-#: and dense squarings and its contour rows (``benchmarks/quenched_tapping.py``).
+#: and dense squarings (``benchmarks/quenched_tapping.py``) and its contour rows (a
+#: call's fixed cost, then solves on windows of 400 to 2000 sites, 1e4 Sinai sites).
 SITE_UPDATES_PER_SECOND = 4e7
 QUENCHED_SITE_UPDATES_PER_SECOND = 2.1e8
 SPARSE_MULTIPLY_ADDS_PER_SECOND = 2e8
 DENSE_MULTIPLY_ADDS_PER_SECOND = 2e10
-CONTOUR_ROW_SECONDS = 3e-5
+CONTOUR_ROW_SECONDS = 2e-3
+CONTOUR_ROW_SITE_UPDATES_PER_SECOND = 1e7
 #: Site-updates of a quenched tap per kernel call: about 0.1 s.
 _CHUNK_SITE_UPDATES = 2 * 10**7
 
@@ -204,7 +215,7 @@ class RestChain:
     After a quenched tap every walker rests on a rest site (no strictly lower
     neighbour); ``M[a, b]`` is the chance that a walker resting at ``rest[a]`` rests at
     ``rest[b]`` after ``steps_per_tap`` steps and the descent. Rows come from one-site
-    propagations on the window a walker can reach (direct steps below ``DIRECT_STEPS``
+    propagations on the window a walker can reach (direct steps below ``ROW_DIRECT_STEPS``
     steps, the contour beyond); ``advance`` applies ``M^k`` through the binary powers
     ``M^(2^j)``, each squared once (sparse, dense past ``DENSE_FILL``) and dropped of the
     entries below ``REST_CHAIN_DROP`` of their row's sum.
@@ -219,7 +230,7 @@ class RestChain:
         self.index[self.rest] = np.arange(self.rest.size)
         n_rest = self.rest.size
         width = min(n_rest, 2 * steps_per_tap + 3)  # see kernels.rest_chain_rows
-        if steps_per_tap < DIRECT_STEPS:
+        if steps_per_tap < ROW_DIRECT_STEPS:
             cols = np.empty((n_rest, width), dtype=np.int64)
             vals = np.empty((n_rest, width))
             kernels.rest_chain_rows(chain.left, chain.right, chain.periodic, steps_per_tap, via_left, via_right,
@@ -345,10 +356,10 @@ def rest_chain_estimate(landscape, stage, targets: int) -> tuple[float, int]:
     rest, block, reach = _rest_chain_shape(landscape, stage.steps_per_tap)
     n, n_rest, spt = landscape.n_sites, rest.size, stage.steps_per_tap
     width = min(n_rest, 2 * spt + 3)
-    if spt < DIRECT_STEPS:
+    if spt < ROW_DIRECT_STEPS:
         seconds = n_rest * spt * min(n, 2 * spt + 1) / QUENCHED_SITE_UPDATES_PER_SECOND
     else:
-        seconds = n_rest * (propagation_cost(landscape) * min(n, 2 * spt + 1) / n / SITE_UPDATES_PER_SECOND
+        seconds = n_rest * (propagation_cost(landscape) * min(n, 2 * spt + 1) / n / CONTOUR_ROW_SITE_UPDATES_PER_SECOND
                             + CONTOUR_ROW_SECONDS)
     memory = 28 * n_rest * width
     squarings = max(0, (stage.taps - 1).bit_length() - 1)

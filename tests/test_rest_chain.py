@@ -47,7 +47,7 @@ def _check_against_tap_by_tap(ds, ls, stages, p0):
 CASES = [(boundary, temperature, spt, start)
          for boundary in ("reflecting", "periodic")
          for temperature in (0.3, 1.0, 3.0)
-         for spt in (1, 2, 33)
+         for spt in (1, 2, 33, exact.ROW_DIRECT_STEPS + 76)  # the last: rows by the contour
          for start in ("uniform", 7, "array")]
 
 
@@ -55,14 +55,15 @@ CASES = [(boundary, temperature, spt, start)
                          ids=[f"{b}-T{t}-spt{s}-{st}" for b, t, s, st in CASES])
 def test_matches_tap_by_tap(boundary, temperature, spt, start):
     # 48 sites (a ring shorter than a 33-step window is stepped whole: 2 x 33 + 1 > 48);
-    # 4000 taps put the rest chain ahead of tap by tap in the engine's own estimate, and
-    # samples at 1, 2, 3 and odd taps use every bit of the binary powers.
+    # 4000 taps (600 of 1100 steps) put the rest chain ahead of tap by tap in the engine's
+    # own estimate, and samples at 1, 2, 3 and odd taps use every bit of the binary powers.
     n, walkers = 48, 500
+    taps = 4000 if spt < 100 else 600
     ls = landscape.sinai(n, boundary=boundary, seed=11)
     scene = Scene(landscape=ls, walkers=walkers, seed=1,
                   start=np.random.default_rng(1).integers(0, n, walkers) if start == "array" else start,
-                  protocol=Tapping(temperature=temperature, taps=4000, steps_per_tap=spt, quench=True),
-                  samples=[0, 1, 2, 3, 17, 100, 1023, 1024, 3999, 4000], observables=("energy", "occupation"))
+                  protocol=Tapping(temperature=temperature, taps=taps, steps_per_tap=spt, quench=True),
+                  samples=[0, 1, 2, 3, 17, 100, 511, 512, taps - 1, taps], observables=("energy", "occupation"))
     ds = montecarlo.run(scene, engine="exact")
     _check_against_tap_by_tap(ds, ls, scene.protocol.stages(), _start(start, n, walkers))
 
@@ -118,7 +119,8 @@ def test_dropped_mass_is_within_the_bound(monkeypatch):
 
 def test_rest_chain_rows_are_the_tap_of_a_resting_walker():
     # row a of M is one quenched tap from rest site a: the tap-by-tap kernel from e_a
-    for boundary, spt in (("reflecting", 1), ("periodic", 5), ("reflecting", 40), ("periodic", 40)):
+    for boundary, spt in (("reflecting", 1), ("periodic", 5), ("reflecting", 40), ("periodic", 40),
+                          ("reflecting", exact.ROW_DIRECT_STEPS), ("periodic", exact.ROW_DIRECT_STEPS)):
         ls = landscape.sinai(70, boundary=boundary, seed=9)
         chain = Propagator(ls, 0.8)
         rest = exact.RestChain(chain, spt)
