@@ -451,8 +451,8 @@ def _start_distribution(scene, n: int) -> np.ndarray:
 def _rest_chain_stage(chain, stage, p, taps, record, sample):
     """A quenched stage by the rest chain: its first tap tap by tap (from any start, it
     ends at rest), then ``M^(k - 1)`` for every segment's end k, each from that first tap.
-    Calls ``sample(distribution, r)`` for the recorded ends; returns the distribution at
-    the stage's end and the rest chain's ``error_bound``."""
+    Calls ``sample(distribution, r, blas=False)`` for the recorded ends; returns the
+    distribution at the stage's end and the rest chain's ``error_bound``."""
     rest = RestChain(chain, stage.steps_per_tap)
     ends = np.cumsum(taps)
     after_one = chain.quenched_taps(p, 1, stage.steps_per_tap)
@@ -462,7 +462,7 @@ def _rest_chain_stage(chain, stage, p, taps, record, sample):
             p = np.zeros(after_one.size)
             p[rest.rest] = next(powers)
         if r >= 0:
-            sample(p, r)
+            sample(p, r, blas=False)
     return p, rest.error_bound
 
 
@@ -525,10 +525,14 @@ class Exact(Engine):
         occupation = np.empty((n_samples, n)) if "occupation" in scene.observables else None
         p = _start_distribution(scene, n)
 
-        def sample(p, r):
+        def sample(p, r, blas=True):
             total = p.sum()
-            mean[r] = p @ scaled / total
-            var[r] = p @ (scaled - mean[r]) ** 2 / total
+            if blas:
+                mean[r] = p @ scaled / total
+                var[r] = p @ (scaled - mean[r]) ** 2 / total
+            else:  # after the rest chain's kernels BLAS threads queue on a busy machine
+                mean[r] = (p * scaled).sum() / total
+                var[r] = (p * (scaled - mean[r]) ** 2).sum() / total
             if occupation is not None:
                 occupation[r] = scene.walkers * p / total
 
