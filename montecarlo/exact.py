@@ -75,11 +75,11 @@ the entries; entries below ``REST_CHAIN_DROP`` = 1e-18 of their row's sum are dr
 (and so are a product vector's entries below 1e-18 of its sum, which also keeps slow
 subnormal numbers out). Measured before the choice (``benchmarks/quenched_tapping.py``
 and its prototype; 1e4 Sinai sites, T = 1, 2510 rest sites, 1e9 taps, 2 threads, load
-about 1 to 4): a dense squaring takes 0.76 s, 29 of them 17 to 25 s whatever the steps
+about 1 to 4): a dense squaring takes 0.5 to 0.9 s, 29 of them 14 to 25 s whatever the steps
 per tap; sparse squarings take 0.01 to 0.06 s in all at one step per tap and 0.2 to
 0.3 s at 4, with or without the drop (most minima are traps a walker cannot leave in
 so few steps: it must pass the adjacent maximum within the tap, so M's powers stay
-narrow), and at 32 steps per tap 10 to 28 s with the drop, 12.6 s with a drop of
+narrow), and at 32 steps per tap 8 to 28 s with the drop, 12.6 s with a drop of
 1e-25 and 67 s without (the rows fill up).
 
 Accuracy: dropping only lowers entries, so the computed powers are entrywise below the
@@ -95,18 +95,19 @@ T = 0.3 to 3, 1 to 1100 steps per tap, 600 to 18000 taps, a uniform, one-site an
 empirical start, multi-stage protocols) site probabilities and the mean energy agree to
 1e-10 absolute (measured: 5e-13 in a site probability and 7e-13 in the mean energy with
 direct rows, 2e-11 and 4e-11 with contour rows at 1100 steps per tap), and the
-samplers agree within 5 standard errors (measured: 1.7 at most). Rounding makes the total mass drift by about 1e-16 per tap (3e-7
-after 1e9 taps, tap by tap as well); observables are normalised by the total.
+samplers agree within 5 standard errors (measured: 1.7 at most). Rounding makes the
+total mass drift by about 1e-16 per tap (3e-7 after 1e9 taps, tap by tap as well);
+observables are normalised by the total.
 
 Where it ends: the estimate (``rest_chain_estimate``) is an upper bound that fills every
 row of a power with the rest sites its walker can ever reach: measured against the runs
-above, 0.06 s for 0.06 s at one step per tap, 1.0 s for 0.27 s at 4, 62 s for 14 s at 32
-(so "auto" picks the exact engine for the first two). A stage uses the rest chain when
-that bound is below tap by tap's time (``QUENCHED_SITE_UPDATES_PER_SECOND``) and its
-arrays fit in memory; a stage that both ways would take beyond ``QUENCH_SECONDS`` is
-refused before it starts. Dense squarings cost ``n_rest^3``: at 32 steps per tap 1e4
-sites take 10 to 30 s, 1e5 sites (25000 rest sites, 10 GB dense) are out of reach,
-while at one step per tap 1e5 sites take 1 to 2 s.
+above, 0.06 s for 0.04 to 0.06 s at one step per tap, 1.0 s for 0.19 to 0.27 s at 4,
+62 s for 8 to 14 s at 32 (so "auto" picks the exact engine for the first two). A stage
+uses the rest chain when that bound is below tap by tap's time
+(``QUENCHED_SITE_UPDATES_PER_SECOND``) and its arrays fit in memory; a stage that both
+ways would take beyond ``QUENCH_SECONDS`` is refused before it starts. Dense squarings cost ``n_rest^3``: at 32 steps per tap 1e4
+sites take 8 to 30 s, 1e5 sites (25000 rest sites, 10 GB dense) are out of reach,
+while at one step per tap 1e5 sites take 0.3 s.
 """
 
 from __future__ import annotations
