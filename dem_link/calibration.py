@@ -12,6 +12,8 @@ walkers occupy.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import xarray as xr
 
@@ -21,13 +23,15 @@ from montecarlo import Scene, Tapping, fit, plan, run
 from montecarlo.fit import LAWS
 from montecarlo.rg import DEFAULT_LOG_T0, valley_means
 
-__all__ = ["calibrate", "shear_comparison", "DEFAULT_SCENE", "DEFAULT_FREE", "history_series"]
+__all__ = ["calibrate", "shear_comparison", "DEFAULT_SCENE", "DEFAULT_FREE", "KWW_FIXED", "history_series"]
 
 #: The model a history is calibrated with unless another scene is given: a Sinai landscape
 #: of 1000 sites between walls (step 1), walkers started uniformly, 10 Monte Carlo steps
 #: per tap (cycle); "auto" runs it on the exact engine.
 DEFAULT_SCENE = Scene(landscape=landscape.sinai(1000, seed=2024), walkers=1000,
                       protocol=Tapping(temperature=1.0, taps=1, steps_per_tap=10), seed=2024)
+#: KWW parameters held in the comparison unless told otherwise: the seed's stretching exponent.
+KWW_FIXED = {"beta": 0.3}
 #: The power map's two parameters, free within these bounds (the map's ends are always fitted).
 DEFAULT_FREE = {"temperature_ref": (0.01, 100.0), "temperature_exponent": (-60.0, 60.0)}
 
@@ -35,12 +39,16 @@ DEFAULT_FREE = {"temperature_ref": (0.01, 100.0), "temperature_exponent": (-60.0
 def history_series(history) -> tuple[xr.DataArray, xr.DataArray | None]:
     """phi_J over (``phi_max``, ``tap``) (a cycle is a tap) and its standard error, or None.
 
-    ``history`` is a jamming-point history Dataset (``phi_J_mean`` and ``phi_J_stderr``
-    from several packings, else ``phi_J``, averaged over ``packing`` when it has that
-    dimension) or a DataArray of phi_J over (``phi_max``, ``cycle``).
+    ``history`` is a jamming-point history Dataset or a DataArray of phi_J. With a
+    ``packing`` dimension phi_J is averaged over the packings and its standard error is
+    the variance over packings pooled over the cycles of each amplitude, over the number
+    of packings; else ``phi_J_mean`` and ``phi_J_stderr`` are used as given, or ``phi_J``
+    unweighted.
     """
     if isinstance(history, xr.Dataset):
-        if "phi_J_mean" in history:
+        if "phi_J" in history and "packing" in history["phi_J"].dims:
+            data, sigma = history["phi_J"], None
+        elif "phi_J_mean" in history:
             data, sigma = history["phi_J_mean"], history.get("phi_J_stderr")
         elif "phi_J" in history:
             data, sigma = history["phi_J"], None
@@ -51,8 +59,12 @@ def history_series(history) -> tuple[xr.DataArray, xr.DataArray | None]:
     else:
         raise TypeError(f"history must be an xarray Dataset or DataArray, got {type(history).__name__}")
     if "packing" in data.dims:
+        # A few packings give each point's spread with few degrees of freedom (2 for 3
+        # packings: a tenth of the points would come out 3x too precise), so the variance
+        # over packings is pooled over the cycles of each amplitude.
         n = data.sizes["packing"]
-        sigma = data.std("packing", ddof=1) / np.sqrt(n) if n > 1 else None
+        sigma = np.sqrt(data.var("packing", ddof=1).mean("cycle") / n).broadcast_like(data.isel(packing=0)) \
+            if n > 1 else None
         data = data.mean("packing")
     if set(data.dims) != {"phi_max", "cycle"}:
         raise ValueError(f"history's phi_J must be over (phi_max, cycle), got {data.dims}")
@@ -69,6 +81,10 @@ def history_series(history) -> tuple[xr.DataArray, xr.DataArray | None]:
         sigma = sigma.drop_vars([c for c in sigma.coords if c not in keep]).rename(cycle="tap")
         sigma = sigma.transpose("phi_max", "tap")
     return data, sigma
+
+
+#: A shear-jamming strain below this is a packing jammed before the shear.
+_JAMMED_AT_ONCE = 1e-3
 
 
 def _model_prediction(result: xr.Dataset, scene: Scene, amplitude: float, taps) -> np.ndarray:
@@ -122,7 +138,7 @@ def _valleys(result: xr.Dataset, scene: Scene, taps) -> tuple[np.ndarray, np.nda
 
 
 def calibrate(history, *, scene: Scene | None = None, free: dict | None = None, fixed: dict | None = None,
-              engine: str = "auto", predict: bool = True) -> xr.Dataset:
+              kww_fixed: dict | None = None, engine: str = "auto", predict: bool = True) -> xr.Dataset:
     """Calibrate the landscape model on a jamming-point history and hold it against KWW.
 
     Parameters
@@ -138,6 +154,10 @@ def calibrate(history, *, scene: Scene | None = None, free: dict | None = None, 
         :data:`DEFAULT_FREE` if left out. Add ``"steps_per_tap": (1, 1000)`` to profile it.
     fixed : dict, optional
         Held values, e.g. the map's ends ``rho_loose``, ``rho_dense``.
+    kww_fixed : dict, optional
+        KWW parameters held fixed; :data:`KWW_FIXED` (the seed's beta = 0.3) if left out,
+        ``{}`` for all four free (on a few tens of noisy cycles the free fit is often
+        singular or fails: it then counts with an infinite chi-square).
     engine : str
         The model's engine ("auto": exact where it applies).
     predict : bool
@@ -170,7 +190,8 @@ def calibrate(history, *, scene: Scene | None = None, free: dict | None = None, 
         raise ValueError(f"predict needs at least 3 amplitudes (2 to calibrate on), got {data.sizes['phi_max']}")
     options = dict(temperature_map="power", fixed=fixed, engine=engine, progress=False)
     result = fit.model(data, scene, free, sigma=sigma, **options)
-    kww = fit.kww(data, sigma=sigma)
+    kww_fixed = dict(KWW_FIXED) if kww_fixed is None else kww_fixed
+    kww = fit.kww(data, sigma=sigma, fixed=kww_fixed)
     weighted = sigma is not None
     n = data.size
     k_model = n - int(result.degrees_of_freedom)
@@ -232,13 +253,15 @@ def calibrate(history, *, scene: Scene | None = None, free: dict | None = None, 
             rest_sigma = None if sigma is None else sigma.drop_sel(phi_max=amplitude)
             held = fit.model(rest, scene, free, sigma=rest_sigma, **options)
             predicted[0, i] = _model_prediction(held, scene, float(amplitude), data.tap.values)
-            predicted[1, i] = _kww_prediction(fit.kww(rest, sigma=rest_sigma), float(amplitude), data.tap.values)
+            predicted[1, i] = _kww_prediction(fit.kww(rest, sigma=rest_sigma, fixed=kww_fixed), float(amplitude),
+                                              data.tap.values)
         variables["predicted"] = (("fit",) + pc, predicted, {"units": "1", "long_name":
                                   "phi_J predicted from the other amplitudes"})
         variables["prediction_rms"] = (("fit", "phi_max"), np.sqrt(np.mean((predicted - data.values) ** 2, axis=2)),
                                        {"units": "1", "long_name": "rms error of the held-out prediction"})
     attrs = provenance("DEM jamming-point history calibrated by the landscape model", "dem_link.calibrate",
                        model_scene=scene.to_json(), engine=result.attrs["engine"], curve_ref=result.attrs["curve_ref"],
+                       kww_fixed=json.dumps(kww_fixed),
                        temperature_map="T = temperature_ref * (phi_max / curve_ref) ** temperature_exponent",
                        density_map="phi_J = rho_loose + (rho_dense - rho_loose) * nu", log_t0=DEFAULT_LOG_T0)
     return xr.Dataset(variables, coords=coords, attrs=attrs)
@@ -287,10 +310,12 @@ def shear_comparison(calibration: xr.Dataset, history: xr.Dataset, *, phi_max: f
     eps = history["shear_eps_sj_mean"].values
     phi = history["shear_phi"].values
     jammed = np.isfinite(eps)
-    if jammed.sum() < 2:
+    at_once = jammed & (eps <= _JAMMED_AT_ONCE)  # already jammed: only the loosest one is phi_J(0)
+    keep = (jammed & (eps > _JAMMED_AT_ONCE)) | (at_once & (phi == (phi[at_once].min() if at_once.any() else -1)))
+    if keep.sum() < 2:
         raise ValueError("the shear series must have at least 2 volume fractions that jammed under shear")
-    order = np.argsort(eps[jammed])
-    dem_eps, dem_phi = eps[jammed][order], phi[jammed][order]
+    order = np.argsort(eps[keep])
+    dem_eps, dem_phi = eps[keep][order], phi[keep][order]
     dem_sign = int(np.sign(np.polyfit(dem_eps, dem_phi, 1)[0]))
     dem_drop = dem_phi - dem_phi[0]
     dem_half = float(np.interp(0.5 * dem_drop[-1], dem_drop[::-1], dem_eps[::-1])) if dem_drop[-1] < 0 else np.nan

@@ -47,7 +47,8 @@ MODEL_PARAMETERS = {
 #: A parameter, or a combination, whose standard error in its natural coordinate exceeds this
 #: is not determined by the data. Natural coordinates: the logarithm of positive parameters
 #: (so 1 is a factor e), the ends of the density map in units of the data's range, the
-#: temperature exponent as it is.
+#: temperature exponent times the largest ``|ln(curve / curve_ref)|`` (the change of ln T it
+#: makes across the curves).
 UNDETERMINED_STDERR = 1.0
 
 #: Finite-difference steps in natural coordinates: small where the engine is exact
@@ -565,7 +566,9 @@ def _analysis_columns(problem: _Problem, best: dict):
         down[j] -= h
         diff = scene_curve(_values(problem, up, best["combo"])) - scene_curve(_values(problem, down, best["combo"]))
         names.append(name)
-        scales.append(1.0)
+        # the exponent's natural unit: what changes ln T by 1 across the amplitudes
+        scales.append(1.0 / np.abs(np.log(problem.curve_values / problem.curve_ref)).max()
+                      if name == "temperature_exponent" else 1.0)
         columns.append(diff / (2 * h))
     if "steps_per_tap" in problem.discrete:
         s = int(best["values"]["steps_per_tap"])

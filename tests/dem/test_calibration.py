@@ -59,7 +59,7 @@ def test_margins_and_prediction_are_reported(calibrated):
     history, cal = calibrated
     assert float(cal.aic_margin) == pytest.approx(float(cal.aic.sel(fit="kww") - cal.aic.sel(fit="model")))
     assert float(cal.bic_margin) == pytest.approx(float(cal.bic.sel(fit="kww") - cal.bic.sel(fit="model")))
-    assert int(cal.n_parameters.sel(fit="model")) == 4 and int(cal.n_parameters.sel(fit="kww")) == 16
+    assert int(cal.n_parameters.sel(fit="model")) == 4 and int(cal.n_parameters.sel(fit="kww")) == 12  # beta fixed
     assert cal.predicted.dims == ("fit", "phi_max", "cycle")
     # The model predicts a held-out amplitude of its own history to within a few noise
     # levels (the map is the generating one; only the calibration's errors remain).
