@@ -421,15 +421,16 @@ def _stage_plans(scene, ls):
 
 def cost(scene, ls=None) -> int:
     """Site-updates the exact engine does for ``scene`` (per landscape; an upper bound), a
-    rest chain counted as the tap-by-tap site-updates that take as long; ``ls``: the
-    landscape the estimate uses (default: the scene's, or its recipe's first)."""
+    rest chain counted as the contour site-updates that take as long (so "auto" gives it
+    the contour's budget); ``ls``: the landscape the estimate uses (default: the scene's,
+    or its recipe's first)."""
     stages = scene.protocol.stages()
     if not any(stage.quench for stage in stages):
         return len(stages) * (len(scene.sample_taps) + 1) * propagation_cost(scene.landscape)
     total = 0
     for stage, taps, _, how, seconds, _, _ in _stage_plans(scene, _landscape(scene) if ls is None else ls):
         if how == "rest chain":
-            total += int(seconds * QUENCHED_SITE_UPDATES_PER_SECOND)
+            total += int(seconds * SITE_UPDATES_PER_SECOND)
         elif how == "tap by tap":
             total += stage.taps * (stage.steps_per_tap + 1) * scene.n_sites
         else:
@@ -544,7 +545,7 @@ class Exact(Engine):
                 if how == "rest chain":
                     p, stage_bound = _rest_chain_stage(chain, stage, p, taps, record, sample)
                     bound = stage_bound if bound is None else max(bound, stage_bound)
-                    bar.update(int(seconds * QUENCHED_SITE_UPDATES_PER_SECOND))
+                    bar.update(int(seconds * SITE_UPDATES_PER_SECOND))
                     continue
                 stage_start, done = p, 0
                 for n_taps, r in zip(taps, record):

@@ -156,4 +156,5 @@ def test_memory_estimate_bounds_the_traced_peak():
         tracemalloc.stop()
     assert "exact_rest_chain_bound" in ds.attrs
     estimate = ENGINES["exact"].memory(scene)
-    assert peak <= estimate < 50 * peak, f"estimate {estimate / 1e6:.1f} MB, traced peak {peak / 1e6:.1f} MB"
+    # an upper bound (the rows' band is a bound too): measured 1.4 x the peak
+    assert peak <= estimate < 3 * peak, f"estimate {estimate / 1e6:.1f} MB, traced peak {peak / 1e6:.1f} MB"
