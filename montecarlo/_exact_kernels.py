@@ -5,7 +5,9 @@ x + 1 (half the Metropolis acceptance; 0 past a reflecting wall); G = I - P, the
 generator. p P^s for s >= 32 comes from the contour integral (see ``montecarlo.exact``)
 p Q^m = (1/2 pi i) \int e^{(m+1) w} p (e^w I - Q)^{-1} dw, Q = P^2, on Weideman's
 optimised Talbot contour; e^w I - Q factors as (z I - P)(z I + P) with z = e^{w/2}, and
-z I - P = (z - 1) I + G keeps the small rates that decide the slow modes.
+z I - P = (z - 1) I + G keeps the small rates that decide the slow modes. With a quench
+the rest chain (one tap as a Markov matrix over the rest sites) gets its rows and its
+estimate's reach here; its powers are sparse products in ``montecarlo.exact``.
 """
 
 import numpy as np

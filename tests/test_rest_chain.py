@@ -69,6 +69,20 @@ def test_matches_tap_by_tap(boundary, temperature, spt, start):
 
 
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+def test_flat_steps_and_tiny_landscapes_match_tap_by_tap(boundary):
+    # integer energies: runs of equal sites, every one of them a rest site (equal is not lower)
+    rng = np.random.default_rng(0)
+    for n in (2, 3, 5, 12, 29):
+        ls = landscape.Landscape(energy=rng.integers(0, 4, n).astype(float), boundary=boundary)
+        for spt in (1, 3, 40):
+            scene = Scene(landscape=ls, walkers=10, seed=1, samples=[0, 1, 2, 7, 3000],
+                          protocol=Tapping(temperature=0.7, taps=3000, steps_per_tap=spt, quench=True),
+                          observables=("energy", "occupation"))
+            ds = montecarlo.run(scene, engine="exact")
+            _check_against_tap_by_tap(ds, ls, scene.protocol.stages(), np.full(n, 1.0 / n))
+
+
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
 def test_stages_each_with_its_own_matrix(boundary):
     ls = landscape.sinai(60, boundary=boundary, seed=4)
     for protocol in (Annealing(temperatures=[0.4, 1.0, 2.5], taps_per_temperature=3000, cycles=2,
