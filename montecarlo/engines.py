@@ -169,8 +169,9 @@ def run(scene: Scene, *, engine: str = "metropolis", progress: bool | None = Non
           scenes), slower when most proposals are accepted;
         - "exact" propagates the site distribution (the master equation, see
           ``montecarlo.exact``): energy, density and occupation with no sampling
-          noise, at a cost independent of the number of steps (tap by tap with
-          a quench);
+          noise, at a cost independent of the number of steps (with a quench,
+          by the rest-to-rest chain: one tap a Markov matrix over the rest sites,
+          raised to the number of taps);
         - "rg" puts every walker at the bottom of its renormalised valley at
           Gamma = T ln(t / t0) (asymptotic, Gamma >> step, T; cost independent of
           t; see ``montecarlo.rg``);

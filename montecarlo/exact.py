@@ -19,7 +19,10 @@ squaring P moves the eigenvalues near -1 of a nearly bipartite chain next to tho
 with ``z = e^{w/2}``; on a ring the bond (n-1, 0) is added back by Sherman-Morrison.
 So the cost is ``O(n_sites)`` per sample whatever the number of steps: 1e9 or 1e15
 steps cost what 1e3 steps cost. Every sample is computed from the start of its
-temperature stage, so errors never accumulate from sample to sample.
+temperature stage, so errors never accumulate from sample to sample, except a sample
+fewer than 32 steps after the previous one (dense schedules such as every cycle of a DEM
+history): it is stepped directly from that one, a sum of non-negative terms whose rounding
+grows by about 1e-16 per step.
 
 Accuracy, and where it ends
 ---------------------------
@@ -123,6 +126,7 @@ from landscape import Landscape
 
 from . import _exact_kernels as kernels
 from ._engine import Engine, energy_observables
+from .rg import DEFAULT_LOG_T0, scale, valley_means
 from .schedules import segments
 
 __all__ = ["Exact", "Propagator", "RestChain", "DIRECT_STEPS", "QUENCH_SECONDS", "METHOD", "cost",
@@ -472,7 +476,7 @@ class Exact(Engine):
     """The master equation: ensemble means with no sampling noise."""
 
     name = "exact"
-    observables = ("energy", "density", "occupation")
+    observables = ("energy", "density", "occupation", "valleys")  # valleys: their means over the distribution
 
     def refusal(self, scene):
         extra = [o for o in scene.observables if o not in self.observables]
@@ -515,8 +519,8 @@ class Exact(Engine):
                 parts.append((kernels.TALBOT_NODES // 2) * 8 + numba.get_num_threads() * work * 16)
             else:
                 parts.append(2 * 8)
-        occupation = 8 * n * s if "occupation" in scene.observables else 0
-        return int((6 * 8 + max(parts)) * n + occupation)
+        recorded = sum(o in scene.observables for o in ("occupation", "valleys"))  # a distribution per sample
+        return int((6 * 8 + max(parts)) * n + 8 * n * s * recorded)
 
     def run(self, scene, ls, key, progress: bool):
         n = ls.n_sites
@@ -525,6 +529,7 @@ class Exact(Engine):
         n_samples = len(scene.sample_taps)
         mean, var = np.empty(n_samples), np.empty(n_samples)
         occupation = np.empty((n_samples, n)) if "occupation" in scene.observables else None
+        distributions = np.empty((n_samples, n)) if "valleys" in scene.observables else None
         p = _start_distribution(scene, n)
 
         def sample(p, r, blas=True):
@@ -537,6 +542,8 @@ class Exact(Engine):
                 var[r] = (p * (scaled - mean[r]) ** 2).sum() / total
             if occupation is not None:
                 occupation[r] = scene.walkers * p / total
+            if distributions is not None:
+                distributions[r] = p / total
 
         bound = None
         with progress_bar(cost(scene, ls), "exact", progress, unit="site-update") as bar:
@@ -550,12 +557,16 @@ class Exact(Engine):
                 stage_start, done = p, 0
                 for n_taps, r in zip(taps, record):
                     done += n_taps
+                    gap = n_taps * stage.steps_per_tap
                     if how == "tap by tap":  # from the previous segment, in ~0.1 s pieces
                         per_tap = (stage.steps_per_tap + 1) * n
                         piece = max(1, _CHUNK_SITE_UPDATES // per_tap)
                         for first in range(0, n_taps, piece):
                             p = chain.quenched_taps(p, min(piece, n_taps - first), stage.steps_per_tap)
                             bar.update(min(piece, n_taps - first) * per_tap)
+                    elif gap < DIRECT_STEPS:  # a few steps on from the previous sample: cheaper than the contour
+                        p = chain.steps(p, gap)
+                        bar.update(propagation_cost(ls))
                     else:  # from the stage's start: errors do not pile up over samples
                         p = chain.steps(stage_start, done * stage.steps_per_tap)
                         bar.update(propagation_cost(ls))
@@ -565,6 +576,12 @@ class Exact(Engine):
         if occupation is not None:
             data["occupation"] = (("tap", "site"), occupation)
         attrs = {"exact_method": METHOD}
+        if distributions is not None:  # one temperature stage (the scene checks): Gamma = T ln(t / t0)
+            gammas = scale(scene.protocol.stages()[0].temperature, sample_steps, DEFAULT_LOG_T0)
+            depth, barrier = valley_means(ls, distributions, gammas)
+            data.update(valley_scale=(("tap",), gammas), valley_depth_mean=(("tap",), depth),
+                        valley_barrier_mean=(("tap",), barrier))
+            attrs["valley_log_t0"] = DEFAULT_LOG_T0
         if bound is not None:
             attrs["exact_rest_chain_bound"] = bound
         return data, sample_steps, attrs

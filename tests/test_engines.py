@@ -64,9 +64,10 @@ def test_exact_refuses_per_walker_observables():
 
 
 def _hours_long_quench():
-    # the review's case: quenched taps to 1e9 with 1e4 walkers, about 1e13 walker-steps
+    # the review's case: quenched taps to 1e9 with 1e4 walkers, about 1e13 walker-steps for a
+    # sampler; positions keep it on the samplers (the exact rest chain does it in a second)
     return Scene(landscape=landscape.sinai(10_000, seed=1), walkers=10_000, seed=1,
-                 protocol=Tapping(temperature=1.0, taps=10**9, quench=True))
+                 protocol=Tapping(temperature=1.0, taps=10**9, quench=True), observables=("density", "positions"))
 
 
 def test_a_run_of_hours_warns_before_it_starts_with_the_estimate(monkeypatch):

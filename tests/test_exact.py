@@ -282,3 +282,17 @@ def test_resting_acceptance_matches_plain_average():
     per_stage = [at_rest @ (1 - np.diag(naive.transition_matrix(ls.energy, "periodic", t))) for t in (0.5, 2.0)]
     expected = (10 * per_stage[0] + 30 * per_stage[1]) / 40
     assert montecarlo.engines.resting_acceptance(scene, ls) == pytest.approx(expected, rel=1e-12)
+
+
+def test_dense_samples_stepped_from_the_previous_one_agree_with_the_contour():
+    # Samples 10 steps apart are stepped directly from the previous sample; each one alone
+    # (samples [0, k]) comes from the contour at the stage's start. Both are exact: they
+    # agree to rounding (1e-12 relative, far above 1e-16 per step over 400 steps).
+    ls = landscape.sinai(500, seed=4)
+    base = Scene(landscape=ls, walkers=100, seed=1, protocol=Tapping(temperature=0.7, taps=40, steps_per_tap=10),
+                 samples=list(range(41)))
+    dense = montecarlo.run(base, engine="exact")
+    for k in (5, 17, 40):
+        alone = montecarlo.run(base.replace(samples=[0, k]), engine="exact")
+        np.testing.assert_allclose(dense.energy.sel(tap=k), alone.energy.sel(tap=k), rtol=1e-12)
+        np.testing.assert_allclose(dense.density_var.sel(tap=k), alone.density_var.sel(tap=k), rtol=1e-10)

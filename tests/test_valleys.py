@@ -202,9 +202,25 @@ def test_scene_refuses_valleys_where_they_are_undefined(observable):
                                          "neighbouring energies.*sites 1 and 2 have energy 1.0"):
         Scene(landscape=Landscape(energy=[0.0, 1.0, 1.0, 0.5]), walkers=5, observables=(observable,),
               protocol=Tapping(temperature=1.0, taps=10))
-    with pytest.raises(ValueError, match="engine 'exact' returns ensemble means only"):
-        montecarlo.run(Scene(landscape=ls, walkers=5, observables=(observable,),
-                             protocol=Tapping(temperature=1.0, taps=10)), engine="exact")
+    if observable == "valley_overlap":  # a two-time joint distribution: the exact engine has only marginals
+        with pytest.raises(ValueError, match="engine 'exact' returns ensemble means only"):
+            montecarlo.run(Scene(landscape=ls, walkers=5, observables=(observable,),
+                                 protocol=Tapping(temperature=1.0, taps=10)), engine="exact")
+
+
+def test_exact_valley_means_agree_with_metropolis_walkers():
+    # The exact engine averages depth and barrier over the site distribution; Metropolis over
+    # 4000 walkers. They agree within 5 standard errors of the walkers' mean (std / sqrt(W);
+    # the walkers are independent, so a false failure has odds below 1e-6 per sample).
+    scene = Scene(landscape=landscape.sinai(400, seed=2), walkers=4000, seed=3, samples=[0, 30, 300, 3000],
+                  observables=("valleys",), protocol=Tapping(temperature=1.0, taps=3000))
+    exact = montecarlo.run(scene, engine="exact")
+    sampled = montecarlo.run(scene, engine="metropolis")
+    np.testing.assert_array_equal(exact.valley_scale, sampled.valley_scale)
+    for name in ("valley_depth", "valley_barrier"):
+        se = sampled[name].std("walker") / np.sqrt(scene.walkers)
+        assert np.all(np.abs(exact[f"{name}_mean"] - sampled[f"{name}_mean"]) <= 5 * se + 1e-12), name
+    assert "valley_depth" not in exact  # no walkers: the means only
 
 
 # Metropolis against the laws: 4 Sinai landscapes of 2e5 sites (Gamma_eq ~ 360 >> 10), 2000
