@@ -96,7 +96,8 @@ def main():
     try:
         ref = dem_link.load_reference()
         lines += ["", f"Shipped reference history (N = {ref.attrs['n_spheres']}, "
-                  f"{ref.sizes['cycle']} cycles x {ref.sizes['phi_max']} amplitudes): "
+                  f"{ref.sizes['cycle']} cycles x {ref.sizes['phi_max']} amplitudes x "
+                  f"{ref.sizes['packing']} packings): "
                   f"wall time {ref.attrs.get('wall_time_s', 'n/a')} s "
                   f"(scripts/make_dem_reference.py, 1 thread)."]
     except (FileNotFoundError, OSError):

@@ -38,9 +38,12 @@ ln(phi_max/phi_min) x (1/rate_load + 1/rate_unload) / dt x cycles x packings, so
     cycle, so the trend over the cycles and amplitudes is kept; 300 1/s would
     take three times as long.
   Together about 3.3e7 steps of 500 spheres, 23 minutes; the shear series about 2
-  minutes more. Measured: see ``wall_time_s`` in the file's attrs (WALL_TIME below).
+  minutes more.
 
-WALL_TIME: (filled in after the run)
+Measured run time (attrs ``wall_time_s``, ``wall_time_history_s``): 1262 s on one
+numba thread under ``nice``, 1114 s of it the histories and 148 s the shear series,
+on 2 cores shared with other work (load average 2.4 to 4.8; a first run of the same
+histories under a heavier load took 1483 s, with the same numbers bit for bit).
 
 ``--cycles M --phi-max A --packings K`` makes the first M cycles of amplitude A of
 the first K packings only: the same numbers, bit for bit, as in the full file, since

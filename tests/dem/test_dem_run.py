@@ -270,10 +270,10 @@ def test_shear_law_fit_through_the_engine():
 
 def test_shipped_reference():
     path = Path(dem_link.__file__).parent / "data" / "dem_reference.nc"
-    assert path.stat().st_size < 2e6
+    assert path.stat().st_size < 5e6
     ref = dem_link.load_reference()
-    assert ref.sizes["cycle"] >= 10 and ref.sizes["phi_max"] >= 2
-    assert ref.attrs["n_spheres"] >= 1000
+    assert ref.sizes["cycle"] >= 30 and ref.sizes["phi_max"] >= 4 and ref.sizes["packing"] >= 3
+    assert ref.attrs["n_spheres"] >= 500
     assert "scripts/make_dem_reference.py" in ref.attrs["script"]
     assert np.all(np.isfinite(ref["phi_J"]))
     assert np.all((ref["phi_J"] > 0.64) & (ref["phi_J"] < 0.68))
