@@ -14,7 +14,7 @@ Parameters (recorded in the file's attrs ``parameters``, ``script_parameters`` a
   dem_link.cyclic_histories: phi_J over (phi_max, packing, cycle) and its mean and
   standard error over the packings (sample std, ddof = 1, / sqrt(3)). The traces
   (trace_* over (phi_max, sample)) are those of packing 0 only, which keeps the
-  file small (about 1 MB).
+  file small (0.67 MB).
   Shear-jamming series (variables shear_*): every prepared packing brought to
   phi in (0.62, 0.63, 0.635, 0.64, 0.645, 0.65) (1000 1/s), relaxed 100000 steps
   (2e-4 s; after the default 20000, p* is still about 1.3e-5 at 0.64, above the
