@@ -30,8 +30,8 @@ __all__ = ["calibrate", "shear_comparison", "DEFAULT_SCENE", "DEFAULT_FREE", "KW
 #: per tap (cycle); "auto" runs it on the exact engine.
 DEFAULT_SCENE = Scene(landscape=landscape.sinai(1000, seed=2024), walkers=1000,
                       protocol=Tapping(temperature=1.0, taps=1, steps_per_tap=10), seed=2024)
-#: KWW parameters held in the comparison unless told otherwise: the seed's stretching exponent.
-KWW_FIXED = {"beta": 0.3}
+#: KWW parameters held in the comparison unless told otherwise: the seed's shape (mu = 1 cycle, beta = 0.3).
+KWW_FIXED = {"tau": 1.0, "beta": 0.3}
 #: The power map's two parameters, free within these bounds (the map's ends are always fitted).
 DEFAULT_FREE = {"temperature_ref": (0.01, 100.0), "temperature_exponent": (-60.0, 60.0)}
 
@@ -155,7 +155,7 @@ def calibrate(history, *, scene: Scene | None = None, free: dict | None = None, 
     fixed : dict, optional
         Held values, e.g. the map's ends ``rho_loose``, ``rho_dense``.
     kww_fixed : dict, optional
-        KWW parameters held fixed; :data:`KWW_FIXED` (the seed's beta = 0.3) if left out,
+        KWW parameters held fixed; :data:`KWW_FIXED` (the seed's mu = 1, beta = 0.3) if left out,
         ``{}`` for all four free (on a few tens of noisy cycles the free fit is often
         singular or fails: it then counts with an infinite chi-square).
     engine : str

@@ -59,7 +59,7 @@ def test_margins_and_prediction_are_reported(calibrated):
     history, cal = calibrated
     assert float(cal.aic_margin) == pytest.approx(float(cal.aic.sel(fit="kww") - cal.aic.sel(fit="model")))
     assert float(cal.bic_margin) == pytest.approx(float(cal.bic.sel(fit="kww") - cal.bic.sel(fit="model")))
-    assert int(cal.n_parameters.sel(fit="model")) == 4 and int(cal.n_parameters.sel(fit="kww")) == 12  # beta fixed
+    assert int(cal.n_parameters.sel(fit="model")) == 4 and int(cal.n_parameters.sel(fit="kww")) == 8  # tau, beta fixed
     assert cal.predicted.dims == ("fit", "phi_max", "cycle")
     # The model predicts a held-out amplitude of its own history to within a few noise
     # levels (the map is the generating one; only the calibration's errors remain).
@@ -107,4 +107,6 @@ def test_history_series_refuses_what_it_cannot_calibrate():
                                                   dims=("phi_max", "packing", "cycle"),
                                                   coords={"phi_max": [0.7, 0.8], "cycle": [1, 2]}))
     assert averaged.dims == ("phi_max", "tap") and float(averaged[0, 0]) == pytest.approx(0.661)
-    assert float(sigma[0, 0]) == pytest.approx(np.std([0.66, 0.662], ddof=1) / np.sqrt(2))
+    # the variance over packings pooled over the cycles of the amplitude, over the 2 packings
+    pooled = (np.var([0.66, 0.662], ddof=1) + np.var([0.67, 0.671], ddof=1)) / 2
+    assert float(sigma[0, 0]) == pytest.approx(np.sqrt(pooled / 2)) == float(sigma[0, 1])
