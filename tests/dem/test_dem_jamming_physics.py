@@ -23,8 +23,8 @@ def histories():
 @pytest.mark.slow
 def test_phi_j_range_and_coordination(histories):
     hist, _ = histories
-    # docs/model.md: phi_J ~ 0.66 for w = 3; the shipped reference (N = 1000,
-    # unloading at 300 1/s) has 0.659-0.665. Allowed 0.655-0.672 for the scatter of
+    # docs/model.md: phi_J ~ 0.66 for w = 3; the shipped reference (N = 500,
+    # unloading at 1000 1/s) has 0.6575-0.6664. Allowed 0.655-0.672 for the scatter of
     # N = 400 (~0.002), the other amplitudes and rate (measured here 0.658-0.669).
     # Equal spheres jam near 0.64 (O'Hern 2003: 0.639), outside the range.
     assert np.all((hist["phi_J"] > 0.655) & (hist["phi_J"] < 0.672)), hist["phi_J"].values
