@@ -142,7 +142,7 @@ def main():
         for engine in SAMPLERS + ("exact",):
             montecarlo.run(s.replace(walkers=10), engine=engine, progress=False)
     results = {}
-    for title, scene in ((f"default scene, T = 1", default), (f"cold scene, T = {COLD_T:g}", cold)):
+    for title, scene in (("default scene, T = 1", default), (f"cold scene, T = {COLD_T:g}", cold)):
         print(title, flush=True)
         results[title] = sweep(scene, counts)
     reflecting, periodic, rg = targets()

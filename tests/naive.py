@@ -194,6 +194,18 @@ def rejection_free_trajectories(energy, boundary, temperature, steps_per_tap, ta
     return out
 
 
+def _neighbour_energies(energy, periodic):
+    """``x -> (V(left), V(right))``, a wall as an infinitely high neighbour."""
+    n = len(energy)
+
+    def neighbours(x):
+        if periodic:
+            return energy[(x - 1) % n], energy[(x + 1) % n]
+        return (energy[x - 1] if x > 0 else math.inf), (energy[x + 1] if x < n - 1 else math.inf)
+
+    return neighbours
+
+
 def rg_decimation(energy, boundary):
     """The Fisher-Le Doussal-Monthus decimation by brute force: find the smallest
     barrier by scanning every bond, remove its two extrema, repeat.
@@ -203,11 +215,7 @@ def rg_decimation(energy, boundary):
     """
     n = len(energy)
     periodic = boundary == "periodic"
-
-    def neighbours(x):
-        if periodic:
-            return energy[(x - 1) % n], energy[(x + 1) % n]
-        return (energy[x - 1] if x > 0 else math.inf), (energy[x + 1] if x < n - 1 else math.inf)
+    neighbours = _neighbour_energies(energy, periodic)
 
     sites = [x for x in range(n) if (energy[x] < min(neighbours(x))) or (energy[x] > max(neighbours(x)))]
     order = list(range(len(sites)))  # each extremum's index in the original sequence (for ties)
@@ -245,11 +253,7 @@ def rg_valleys(energy, boundary, gamma, positions):
     """
     n = len(energy)
     periodic = boundary == "periodic"
-
-    def neighbours(x):
-        if periodic:
-            return energy[(x - 1) % n], energy[(x + 1) % n]
-        return (energy[x - 1] if x > 0 else math.inf), (energy[x + 1] if x < n - 1 else math.inf)
+    neighbours = _neighbour_energies(energy, periodic)
 
     maxima = {x for x in range(n) if energy[x] > max(neighbours(x))}
     for g, _, removed_max, _, _ in rg_decimation(energy, boundary):

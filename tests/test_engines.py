@@ -1,7 +1,6 @@
 """What ``montecarlo.run`` checks before any work: each engine's refusals, its memory
 estimate against the traced peak, and its time estimate."""
 
-import tracemalloc
 import warnings
 
 import pytest
@@ -10,6 +9,7 @@ import landscape
 import montecarlo
 from montecarlo import Scene, Tapping
 from montecarlo.engines import ENGINES, WARN_SECONDS, estimate_seconds
+from traced import traced_peak
 
 CASES = [  # (n_sites, walkers, observables): one case where each part of the estimates dominates
     (1_000_000, 10_000, ("density",)),
@@ -31,13 +31,7 @@ def test_memory_estimate_within_35_percent_of_the_traced_peak(engine, n_sites, w
     scene = Scene(landscape=ls, walkers=walkers, protocol=Tapping(temperature=1.0, taps=taps),
                   observables=observables, samples=12, seed=1)
     small = scene.replace(landscape=landscape.sinai(50, seed=2, boundary=boundary), walkers=10)
-    montecarlo.run(small, engine=engine)  # compile first: numba's own allocations are not the run's
-    tracemalloc.start()
-    try:
-        montecarlo.run(scene, engine=engine, progress=False)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    peak, _ = traced_peak(scene, engine, small)
     estimate = ENGINES[engine].memory(scene)
     assert abs(estimate / peak - 1) < 0.35, f"estimate {estimate / 1e6:.1f} MB, traced peak {peak / 1e6:.1f} MB"
 

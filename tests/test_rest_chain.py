@@ -2,7 +2,6 @@
 propagated by binary powers) against tap-by-tap propagation, the samplers, its own error
 bound, and its estimates."""
 
-import tracemalloc
 
 import numpy as np
 import pytest
@@ -12,6 +11,7 @@ import montecarlo
 from montecarlo import Annealing, Jump, Scene, Tapping, exact
 from montecarlo.engines import ENGINES, choose_engine, estimate_seconds
 from montecarlo.exact import Propagator
+from traced import traced_peak
 
 
 def _start(start, n, walkers):
@@ -161,13 +161,7 @@ def test_a_billion_taps_on_ten_thousand_sites_is_cheap_and_auto_runs_it():
 def test_memory_estimate_bounds_the_traced_peak():
     scene = Scene(landscape=landscape.sinai(20_000, seed=3), walkers=1, seed=1, observables=("density",),
                   protocol=Tapping(temperature=1.0, taps=10**7, steps_per_tap=3, quench=True))
-    montecarlo.run(scene.replace(protocol=scene.protocol.replace(taps=10**4)), engine="exact")  # compile
-    tracemalloc.start()
-    try:
-        ds = montecarlo.run(scene, engine="exact", progress=False)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    peak, ds = traced_peak(scene, "exact", scene.replace(protocol=scene.protocol.replace(taps=10**4)))
     assert "exact_rest_chain_bound" in ds.attrs
     estimate = ENGINES["exact"].memory(scene)
     # an upper bound (the rows' band is a bound too): measured 1.4 x the peak

@@ -1,7 +1,6 @@
 """The valley observables ("valley_overlap", "valleys"): the labelling against a walk by
 hand, the definition in every engine, and the laws of Fisher, Le Doussal and Monthus."""
 
-import tracemalloc
 
 import numpy as np
 import pytest
@@ -13,6 +12,7 @@ from montecarlo import Scene, Tapping, rg
 from montecarlo.engines import ENGINES
 
 import naive
+from traced import traced_peak
 
 VALLEY_OBS = ("valley_overlap", "valleys", "positions")
 GAMMAS = [0.0, 0.5, 1.5, 3.0, 6.0, 1e9]  # from every extremum alive to a single valley
@@ -180,13 +180,8 @@ def test_memory_estimate_within_35_percent_of_the_traced_peak(engine, n_sites, w
     taps = 10**6 if engine == "rg" else 20
     scene = Scene(landscape=ls, walkers=walkers, protocol=Tapping(temperature=1.0, taps=taps),
                   observables=observables, samples=12, seed=1)
-    montecarlo.run(scene.replace(landscape=landscape.sinai(50, seed=2, boundary=boundary), walkers=10), engine=engine)
-    tracemalloc.start()
-    try:
-        montecarlo.run(scene, engine=engine, progress=False)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    peak, _ = traced_peak(scene, engine, scene.replace(landscape=landscape.sinai(50, seed=2, boundary=boundary),
+                                                       walkers=10))
     estimate = ENGINES[engine].memory(scene)
     assert abs(estimate / peak - 1) < 0.35, f"estimate {estimate / 1e6:.1f} MB, traced peak {peak / 1e6:.1f} MB"
 
