@@ -361,8 +361,9 @@ def _setup(data, scene, free, sigma, dim, temperature_map, fixed, p0, engine, ca
     free = _checked_names("free", free, names)
     fixed = _checked_names("fixed", fixed, names)
     p0 = _checked_names("p0", p0, names)
-    for name in set(free) & set(fixed):
-        raise ValueError(f"{name!r} must be either free or fixed, not both")
+    both = sorted(set(free) & set(fixed))
+    if both:
+        raise ValueError(f"{both[0]!r} must be either free or fixed, not both")
     for name in ("step", "n_sites"):
         if (name in free or name in fixed) and name not in given:
             raise ValueError(f"free[{name!r}] needs scene.landscape to be a landscape.Recipe with a {name!r} "
@@ -377,7 +378,7 @@ def _setup(data, scene, free, sigma, dim, temperature_map, fixed, p0, engine, ca
             ends_fixed[name] = check_real(f"fixed[{name!r}]", value)
         else:
             given[name] = check_real(f"fixed[{name!r}]", value, positive=name != "temperature_exponent")
-    if temperature_map == "shared" and "temperature" not in free and len(free) == 0:
+    if not free:
         raise ValueError("free must name at least one parameter to fit, got none")
     continuous, lower, upper, start, discrete = [], [], [], [], {}
     for name, pair in free.items():
