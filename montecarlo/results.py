@@ -10,7 +10,8 @@ from _mesocompaction.provenance import provenance
 
 __all__ = ["VARIABLE_ATTRS", "build_dataset", "combine_realizations", "merge_blocks"]
 
-#: units and long_name of every variable and coordinate a run can produce.
+#: units and a short long_name (an axis label) of every variable and coordinate a run can produce;
+#: where a variable is defined by a formula, the formula is its ``formula`` attr.
 VARIABLE_ATTRS = {
     "tap": {"units": "1", "long_name": "tap number"},
     "step": {"units": "1", "long_name": "Monte Carlo steps since the start"},
@@ -18,7 +19,8 @@ VARIABLE_ATTRS = {
     "temperature": {"units": ENERGY_UNITS, "long_name": "temperature (tap amplitude)"},
     "energy": {"units": ENERGY_UNITS, "long_name": "mean energy of the walkers"},
     "energy_var": {"units": f"{ENERGY_UNITS}^2", "long_name": "variance of the energy over the walkers"},
-    "density": {"units": "1", "long_name": "packing density nu = 1 - (E - v_min) / (v_mean - v_min)"},
+    "density": {"units": "1", "long_name": "density nu",
+                "formula": "nu = 1 - (E - v_min) / (v_mean - v_min) (0: walkers uniform, 1: all at v_min)"},
     "density_var": {"units": "1", "long_name": "variance of the per-walker density over the walkers"},
     "positions": {"units": "site", "long_name": "walker position (site index)"},
     "msd": {"units": "site^2", "long_name": "mean squared displacement from the start"},
@@ -26,12 +28,14 @@ VARIABLE_ATTRS = {
     "two_time_msd": {"units": "site^2", "long_name": "mean squared displacement between taps tap_w and tap"},
     "two_time_overlap": {"units": "1", "long_name": "fraction of walkers on the same site at taps tap_w and tap"},
     "occupation": {"units": "1", "long_name": "number of walkers on each site"},
-    "valley_overlap": {"units": "1", "long_name": "fraction of walkers still in their tap_w valley at tap",
+    "valley_overlap": {"units": "1", "long_name": "valley overlap Pi (walkers still in their tap_w valley)",
                        "formula": ("Pi(h) = h^-2 [5/3 - (2/3) exp(-(h - 1))], h = Gamma(tap) / Gamma(tap_w) "
                                    "(Fisher, Le Doussal, Monthus, PRE 59, 4795 (1999); asymptotic, "
                                    "Gamma >> step, T); NaN for tap < tap_w")},
-    "valley_scale": {"units": ENERGY_UNITS, "long_name": "RG scale Gamma = T ln(t / t0) of the valleys"},
-    "valley_depth": {"units": ENERGY_UNITS, "long_name": "v_mean minus the bottom energy of the walker's valley"},
+    "valley_scale": {"units": ENERGY_UNITS, "long_name": "valley scale Gamma",
+                     "formula": "Gamma = T ln(t / t0), t the steps of the sample (renormalisation scale)"},
+    "valley_depth": {"units": ENERGY_UNITS, "long_name": "valley depth",
+                     "formula": "v_mean - V(bottom of the walker's Gamma-valley)"},
     "valley_barrier": {"units": ENERGY_UNITS, "long_name": "escape barrier of the walker's valley"},
     "valley_depth_mean": {"units": ENERGY_UNITS, "long_name": "mean over the walkers of valley_depth"},
     "valley_barrier_mean": {"units": ENERGY_UNITS, "long_name": "mean over the walkers of valley_barrier"},
