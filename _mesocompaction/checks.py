@@ -23,15 +23,55 @@ __all__ = [
 ]
 
 
+#: The largest float whose integral neighbours are all floats too (2**53): a count
+#: written as a float above it may not be the number meant, so it must be an int.
+_EXACT_FLOAT_LIMIT = 2**53
+
+
 def check_integer(name: str, value, *, minimum: int | None = None, maximum: int | None = None) -> int:
     """Return ``value`` as an ``int`` after checking it is an integer within bounds.
 
-    Floats (even ``10.0``) and booleans are refused: a count is an integer.
+    A count may be written as a float with an integral value (``1e5``,
+    ``np.float64(10.0)``), up to 2**53 in magnitude, where floats stop holding
+    every integer. Other floats (1.5, NaN, infinities, 1e17), booleans, strings
+    and other types are refused with a TypeError naming the field, the rule and
+    the value; an integer outside the bounds with a ValueError.
 
+    Parameters
+    ----------
+    name : str
+        The field, for the messages.
+    value : int, numpy integer, float or numpy float
+        The count.
+    minimum, maximum : int, optional
+        Inclusive bounds.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    TypeError
+        When ``value`` is not an integer nor an integral float up to 2**53.
+    ValueError
+        When it lies outside the bounds.
+
+    Examples
+    --------
     >>> check_integer("walkers", 10, minimum=1)
     10
+    >>> check_integer("taps", 1e5)
+    100000
     """
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(value) or not float(value).is_integer():
+            raise TypeError(f"{name} must be an integer (a float only with an integral value, such as 1e5), "
+                            f"got {value!r} ({type(value).__name__})")
+        if abs(value) > _EXACT_FLOAT_LIMIT:
+            raise TypeError(f"{name} must be written as an int above 2**53 = {_EXACT_FLOAT_LIMIT} (a float there "
+                            f"does not hold every integer), got {value!r} ({type(value).__name__})")
+    elif isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
     value = int(value)
     if minimum is not None and value < minimum:

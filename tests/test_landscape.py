@@ -8,7 +8,7 @@ import xarray as xr
 
 import landscape
 from landscape import Landscape
-from _mesocompaction.checks import as_float_array, check_real
+from _mesocompaction.checks import as_float_array, check_integer, check_real
 
 
 def test_statistics_and_density():
@@ -110,7 +110,8 @@ def test_sinai_seeds():
     "kwargs, error, words",
     [
         ({"n_sites": 1}, ValueError, "n_sites must be >= 2, got 1"),
-        ({"n_sites": 10.0}, TypeError, "n_sites must be an integer"),
+        ({"n_sites": 10.5}, TypeError, "n_sites must be an integer"),
+        ({"n_sites": np.inf}, TypeError, "n_sites must be an integer .* got inf"),
         ({"n_sites": 10, "step": 0.0}, ValueError, "step must be > 0"),
         ({"n_sites": 10, "step": np.nan}, ValueError, "step must not be NaN"),
         ({"n_sites": 10, "drift": np.inf}, ValueError, "drift must be finite"),
@@ -147,3 +148,27 @@ def test_checks_pass_what_they_accept():
     a = as_float_array("box", [1, 2, 3], shape=(3,), positive=True)
     assert a.dtype == np.float64 and not a.flags.writeable
     assert as_float_array("positions", np.ones((5, 3)), shape=(-1, 3)).shape == (5, 3)
+
+
+@pytest.mark.parametrize("value", [1e3, 1000.0, np.float64(1e3), np.float32(1e3), np.int32(1000), 1000])
+def test_integral_floats_are_counts(value):
+    """A count may be written 1e3: it is the int 1000, and the landscape the same."""
+    assert check_integer("n_sites", value) == 1000 and type(check_integer("n_sites", value)) is int
+    np.testing.assert_array_equal(landscape.sinai(value, seed=1).energy, landscape.sinai(1000, seed=1).energy)
+    assert landscape.sinai(value, seed=1).n_sites == 1000
+
+
+@pytest.mark.parametrize("value, error, words", [
+    (1.5, TypeError, r"taps must be an integer \(a float only with an integral value, such as 1e5\), got 1.5 \(float\)"),
+    (np.nan, TypeError, r"taps must be an integer .*got nan \(float\)"),
+    (-np.inf, TypeError, r"taps must be an integer .*got -inf \(float\)"),
+    (2.0**53 + 2, TypeError, r"taps must be written as an int above 2\*\*53 = 9007199254740992 .*got 9007199254740994.0"),
+    (True, TypeError, r"taps must be an integer, got True \(bool\)"),
+    (np.bool_(False), TypeError, r"taps must be an integer, got .*False_? \(bool"),
+    ("10", TypeError, r"taps must be an integer, got '10' \(str\)"),
+    (0.0, ValueError, "taps must be >= 1, got 0"),
+])
+def test_counts_refuse_what_is_not_an_integer(value, error, words):
+    with pytest.raises(error, match=words):
+        check_integer("taps", value, minimum=1)
+    assert check_integer("taps", 2.0**53) == 2**53  # the largest float allowed: exact

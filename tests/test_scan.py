@@ -105,8 +105,9 @@ def test_store_written_with_floats_is_found_again_with_ints(tmp_path, monkeypatc
 @pytest.mark.parametrize(
     "grid, words",
     [
-        ({"steps_per_tap": [1, 2.0]}, r"scan field steps_per_tap\[1\] must be an integer, got 2.0 \(float\)"),
-        ({"walkers": [np.float64(10)]}, r"scan field walkers\[0\] must be an integer, got "),
+        ({"steps_per_tap": [1, 2.5]}, r"scan field steps_per_tap\[1\] must be an integer .*, got 2.5 \(float\)"),
+        ({"walkers": [np.float64(10.5)]}, r"scan field walkers\[0\] must be an integer .*, got "),
+        ({"walkers": ["10"]}, r"scan field walkers\[0\] must be an integer, got '10' \(str\)"),
         ({"temperature": ["1.0"]}, r"scan field temperature\[0\] must be a real number, got '1.0' \(str\)"),
         ({"quench": [1]}, r"scan field quench\[0\] must be True or False, got 1 \(int\)"),
     ],

@@ -41,7 +41,10 @@ def test_bad_tapping(kwargs, error, words):
     "kwargs, error, words",
     [
         ({"walkers": 0}, ValueError, "walkers must be >= 1, got 0"),
-        ({"walkers": 2.0}, TypeError, "walkers must be an integer, got 2.0"),
+        ({"walkers": 2.5}, TypeError, r"walkers must be an integer \(a float only with an integral value, "
+                                      r"such as 1e5\), got 2.5"),
+        ({"walkers": np.nan}, TypeError, "walkers must be an integer .* got nan"),
+        ({"walkers": 1e17}, TypeError, "walkers must be written as an int above 2\\*\\*53"),
         ({"walkers": True}, TypeError, "walkers must be an integer"),
         ({"start": 100}, ValueError, r"start must be a site in 0..99, got 100"),
         ({"start": -1}, ValueError, r"start must be a site in 0..99, got -1"),
@@ -126,3 +129,23 @@ def test_replace_validates_again():
 def test_observables_that_are_not_a_list_are_refused_by_name():
     with pytest.raises(TypeError, match=r"observables must be a name or a list of names, got 5 \(int\)"):
         scene(observables=5)
+
+
+def test_integral_floats_are_counts(tmp_path):
+    """Counts written as floats with an integral value (1e3, as in a notebook or a TOML
+    file) are the same scene as the ints: same fields, same JSON, same result."""
+    from montecarlo.scenefile import load_scene_file
+
+    as_floats = scene(walkers=1e1, protocol=Tapping(temperature=1, taps=1e2, steps_per_tap=2.0), samples=5)
+    as_ints = scene(walkers=10, protocol=Tapping(temperature=1, taps=100, steps_per_tap=2), samples=5)
+    assert (as_floats.walkers, as_floats.protocol.taps, as_floats.protocol.steps_per_tap) == (10, 100, 2)
+    assert type(as_floats.walkers) is int and type(as_floats.protocol.taps) is int
+    assert as_floats.to_json() == as_ints.to_json()
+    recipe = landscape.Recipe(generator="sinai", params={"n_sites": 100})
+    assert scene(landscape=recipe, realizations=np.float64(2)).realizations == 2
+    path = tmp_path / "scene.toml"
+    path.write_text('walkers = 1e1\nseed = 1\n[landscape]\ngenerator = "sinai"\nn_sites = 1e2\nseed = 1\n'
+                    '[protocol]\nkind = "tapping"\ntemperature = 1.0\ntaps = 1e2\n')
+    from_file, _ = load_scene_file(path)
+    assert (from_file.walkers, from_file.n_sites, from_file.protocol.taps) == (10, 100, 100)
+    assert from_file.to_json() == scene(protocol=Tapping(temperature=1.0, taps=100)).to_json()
