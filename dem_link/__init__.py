@@ -17,6 +17,7 @@ from .jamming import (P_STAR_THRESHOLD, cyclic_histories, cyclic_history, fit_sh
                       shear_jamming_strain, shear_law)
 from .reference import load_reference, save_reference
 from .calibration import calibrate, shear_comparison
+from . import plotting  # matplotlib is imported inside its functions only
 
 __all__ = [
     "Material", "SAFETY_FACTOR", "Packing", "random_packing", "sphere_volume", "volume_fraction",
