@@ -1,5 +1,9 @@
 """``montecarlo.scan``: one scene over a grid of parameters, as one Dataset.
 
+A grid varies fields of the scene (walkers), of its protocol (temperature,
+taps, ...) and of its landscape recipe (n_sites, step, ...), each named as the
+field it changes (``SCAN_FIELDS``).
+
 Points run in local processes by default, or on a Dask cluster when given a
 ``client``. Each point's seed derives from the scene's seed and the point's
 values, taken as their field's type (temperature 1 is 1.0), so the result is
@@ -15,6 +19,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import hashlib
+import inspect
 import itertools
 import json
 import logging
@@ -32,7 +37,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import xarray as xr
 
-from landscape import __version__
+from landscape import GENERATORS, Recipe, __version__
 from _mesocompaction.checks import check_integer, check_real
 from _mesocompaction.files import atomic_path
 from _mesocompaction.progress import progress_bar
@@ -57,6 +62,9 @@ class ScanField(NamedTuple):
 
     Attributes
     ----------
+    part : {"scene", "protocol", "landscape"}
+        What the field belongs to: the scene itself, the scene's protocol, or
+        the parameters of the scene's landscape recipe.
     canonical : callable
         ``canonical(name, value)`` returns ``value`` as the field's Python type
         (float, int or bool) or raises TypeError naming ``name``.
@@ -64,27 +72,54 @@ class ScanField(NamedTuple):
         The attrs of the grid coordinate the field becomes.
     """
 
+    part: str
     canonical: Callable[[str, object], object]
     attrs: dict
 
 
-#: Fields a scan can vary (scene fields, and scalar fields of the scene's protocol).
+#: Fields a scan can vary, by the name of the field they change: one name, one field.
+#: ``part`` says where it lives; a scene can vary those its protocol or recipe has.
 SCAN_FIELDS = {
-    "walkers": ScanField(check_integer, {"units": "1", "long_name": "number of walkers"}),
-    "temperature": ScanField(check_real, {"units": "epsilon", "long_name": "temperature (tap amplitude)"}),
-    "temperature_before": ScanField(check_real, {"units": "epsilon", "long_name": "temperature before the jump"}),
-    "temperature_after": ScanField(check_real, {"units": "epsilon", "long_name": "temperature after the jump"}),
-    "steps_per_tap": ScanField(check_integer, {"units": "1", "long_name": "Monte Carlo steps per tap"}),
-    "quench": ScanField(_check_bool, {"units": "1", "long_name": "zero-temperature relaxation after each tap"}),
+    "walkers": ScanField("scene", check_integer, {"units": "1", "long_name": "number of walkers"}),
+    "temperature": ScanField("protocol", check_real, {"units": "epsilon", "long_name": "temperature (tap amplitude)"}),
+    "temperature_before": ScanField("protocol", check_real,
+                                    {"units": "epsilon", "long_name": "temperature before the jump"}),
+    "temperature_after": ScanField("protocol", check_real,
+                                   {"units": "epsilon", "long_name": "temperature after the jump"}),
+    "taps": ScanField("protocol", check_integer, {"units": "1", "long_name": "number of taps"}),
+    "taps_before": ScanField("protocol", check_integer, {"units": "1", "long_name": "taps before the jump"}),
+    "taps_after": ScanField("protocol", check_integer, {"units": "1", "long_name": "taps after the jump"}),
+    "taps_per_temperature": ScanField("protocol", check_integer,
+                                      {"units": "1", "long_name": "taps at each temperature of the ramp"}),
+    "cycles": ScanField("protocol", check_integer, {"units": "1", "long_name": "annealing cycles"}),
+    "steps_per_tap": ScanField("protocol", check_integer, {"units": "1", "long_name": "Monte Carlo steps per tap"}),
+    "quench": ScanField("protocol", _check_bool,
+                        {"units": "1", "long_name": "zero-temperature relaxation after each tap"}),
+    "n_sites": ScanField("landscape", check_integer, {"units": "1", "long_name": "number of sites"}),
+    "step": ScanField("landscape", check_real, {"units": "epsilon", "long_name": "size of the Sinai increments"}),
+    "drift": ScanField("landscape", check_real,
+                       {"units": "epsilon per site", "long_name": "drift (minus the mean increment)"}),
+    "depth": ScanField("landscape", check_real, {"units": "epsilon", "long_name": "mean trap depth"}),
+    "correlation_length": ScanField("landscape", check_real,
+                                    {"units": "site", "long_name": "correlation length of the energy"}),
+    "amplitude": ScanField("landscape", check_real,
+                           {"units": "epsilon", "long_name": "standard deviation of the energy"}),
 }
-_SCENE_FIELDS = ("walkers",)
+_PARTS = ("scene", "protocol", "landscape")
+#: Observables with a walker or a site dimension: points that differ in walkers or sites cannot share them.
+_WALKER_OBSERVABLES = ("positions", "valleys")
+_SITE_OBSERVABLES = ("occupation",)
 
 
 def _point_scene(scene, point: dict):
-    protocol_changes = {k: v for k, v in point.items() if k not in _SCENE_FIELDS}
-    protocol = scene.protocol.replace(**protocol_changes) if protocol_changes else scene.protocol
-    scene_changes = {k: v for k, v in point.items() if k in _SCENE_FIELDS}
-    return scene.replace(protocol=protocol, seed=point_seed(scene.seed, point), **scene_changes)
+    """The scene of one grid point: the point's fields replaced, and its own seed."""
+    changes = {part: {k: v for k, v in point.items() if SCAN_FIELDS[k].part == part} for part in _PARTS}
+    protocol = scene.protocol.replace(**changes["protocol"]) if changes["protocol"] else scene.protocol
+    recipe = scene.landscape
+    if changes["landscape"]:
+        recipe = Recipe(generator=recipe.generator, params={**recipe.params, **changes["landscape"]})
+    return scene.replace(landscape=recipe, protocol=protocol, seed=point_seed(scene.seed, point),
+                         **changes["scene"])
 
 
 def _compute_point(scene, point: dict, engine: str) -> xr.Dataset:
@@ -366,24 +401,54 @@ class _Store:
             ds.to_netcdf(tmp)
 
 
+def _scan_fields(scene) -> list:
+    """The names in ``SCAN_FIELDS`` that ``scene`` has: its own, its protocol's and its recipe's."""
+    protocol = scene.protocol.to_dict()
+    recipe = (inspect.signature(GENERATORS[scene.landscape.generator]).parameters
+              if isinstance(scene.landscape, Recipe) else {})
+    has = {"scene": lambda name: True, "protocol": protocol.__contains__, "landscape": recipe.__contains__}
+    return [name for name, field in SCAN_FIELDS.items() if has[field.part](name)]
+
+
 def _canonical_grid(scene, grid: dict) -> dict:
     """The grid checked, with every value as its field's type (``SCAN_FIELDS``)."""
+    valid = _scan_fields(scene)
     if not grid:
-        raise ValueError(f"scan needs at least one field to vary, among {', '.join(SCAN_FIELDS)}")
-    valid = [f for f in SCAN_FIELDS if f in _SCENE_FIELDS or f in scene.protocol.to_dict()]
+        raise ValueError(f"scan needs at least one field to vary, among {', '.join(valid)} for this scene")
     out = {}
     for name, values in grid.items():
         if name not in valid:
-            raise ValueError(f"scan field must be one of {', '.join(map(repr, valid))} for this scene, got {name!r}")
+            hint = ""
+            if name in SCAN_FIELDS and SCAN_FIELDS[name].part == "landscape" and not isinstance(scene.landscape, Recipe):
+                hint = (" (a landscape parameter needs a landscape.Recipe as the scene's landscape: "
+                        "in a scene file, give realizations)")
+            raise ValueError(f"scan field must be one of {', '.join(map(repr, valid))} for this scene{hint}, "
+                             f"got {name!r}")
         if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) == 0:
             raise ValueError(f"scan field {name} needs a non-empty sequence of values, got {values!r}")
         canonical = SCAN_FIELDS[name].canonical
         out[name] = [canonical(f"scan field {name}[{i}]", v) for i, v in enumerate(values)]
         if len(set(out[name])) != len(out[name]):
             raise ValueError(f"scan field {name} must not repeat values, got {out[name]}")
-    if "walkers" in grid and "positions" in scene.observables:
-        raise ValueError("scan over walkers cannot record positions (the walker dimension would differ)")
     return out
+
+
+def _check_shared_shape(scene, points: list, scenes: list):
+    """Refuse, before any work, a grid whose points would not share their coordinates: the
+    sampled taps, and the walkers or sites of observables with such a dimension."""
+    first = scenes[0]
+    for point, other in zip(points, scenes):
+        if other.sample_taps != first.sample_taps:
+            raise ValueError(f"scan: point {point} samples other taps than point {points[0]} ({len(other.sample_taps)} "
+                             f"taps up to {other.sample_taps[-1]} vs {len(first.sample_taps)} up to "
+                             f"{first.sample_taps[-1]}); the points of a scan must share them: give the scene "
+                             f"samples=[...], a list of taps that every point reaches")
+        for observables, field, dim in ((_WALKER_OBSERVABLES, "walkers", "walker"),
+                                        (_SITE_OBSERVABLES, "n_sites", "site")):
+            asked = [o for o in scene.observables if o in observables]
+            if asked and getattr(other, field) != getattr(first, field):
+                raise ValueError(f"scan over {field} cannot record {asked[0]} (the {dim} dimension would differ "
+                                 f"between points)")
 
 
 def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None = None, store=None,
@@ -424,13 +489,25 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     progress : bool or None
         Progress bar over the points (None: when there are several).
     **grid : sequence
-        Field name -> values, for fields in ``SCAN_FIELDS`` that the scene's
-        protocol has (e.g. temperature, steps_per_tap, quench) and walkers.
-        Dimensions appear in the order given. Each value is first converted to
-        its field's type (``SCAN_FIELDS[name].canonical``): temperatures to
-        float (1, 1.0 and ``np.float64(1.0)`` are the same point, with the same
-        seed, store entry and float64 coordinate), walkers and steps_per_tap to
-        int (a float such as 2.0 is refused, TypeError), quench to bool.
+        Field name -> values. A field is named as what it changes, one name for
+        one field (``SCAN_FIELDS``): walkers, a scalar field of the scene's
+        protocol (temperature, taps, steps_per_tap, quench; temperature_before,
+        taps_after... of a Jump; taps_per_temperature, cycles of an Annealing),
+        or a parameter of the scene's landscape recipe (n_sites, step, drift of
+        sinai; depth of traps; correlation_length, amplitude of gaussian_field),
+        which needs a ``landscape.Recipe``. A name the scene lacks is refused
+        (ValueError) listing those it has. Samples and realizations are not
+        scanned (every point must share the taps and realizations), nor are
+        list and string fields. Dimensions appear in the order given. Each value
+        is first converted to its field's type (``SCAN_FIELDS[name].canonical``):
+        temperatures and recipe parameters but n_sites to float (1, 1.0 and
+        ``np.float64(1.0)`` are the same point, with the same seed, store entry
+        and float64 coordinate), counts to int (2.0 and 1e3 too, but 2.5 is
+        refused, TypeError), quench to bool. The points must sample the same
+        taps: a scan over taps needs the scene's ``samples`` as a list of taps
+        that every point reaches, else it is refused (ValueError) before any
+        point starts, as is a scan over walkers or n_sites with an observable
+        per walker or per site.
 
     Examples
     --------
@@ -446,8 +523,10 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
     names = list(grid)
     values = list(grid.values())
     points = [dict(zip(names, combo)) for combo in itertools.product(*values)]
-    for point in points:  # every point is checked (scene, engine, memory) before any work starts
-        plan(_point_scene(scene, point), engine=engine)
+    scenes = [_point_scene(scene, point) for point in points]
+    for point_scene in scenes:  # every point is checked (scene, engine, memory) before any work starts
+        plan(point_scene, engine=engine)
+    _check_shared_shape(scene, points, scenes)
     cores = os.cpu_count() or 1
     if workers is None:
         workers = min(cores, len(points))

@@ -128,7 +128,8 @@ def test_store_of_another_scan_is_refused(tmp_path):
     "grid, words",
     [
         ({}, "at least one field"),
-        ({"taps": [1, 2]}, "scan field must be one of"),
+        ({"cycles": [1, 2]}, "scan field must be one of"),  # not a field of Tapping
+        ({"realizations": [1, 2]}, "scan field must be one of"),
         ({"temperature_after": [1.0]}, "scan field must be one of"),  # not a field of Tapping
         ({"temperature": []}, "non-empty sequence"),
         ({"temperature": [1.0, 1.0]}, "must not repeat"),
@@ -220,3 +221,68 @@ def test_a_point_that_cannot_run_is_refused_before_any_point_starts(monkeypatch,
     monkeypatch.setattr(scans, "_compute_point", lambda *a: pytest.fail("a point started"))
     with pytest.raises(ValueError, match=words):
         scan(SCENE, engine=engine, workers=1, **grid)
+
+
+RECIPE_SCENE = SCENE.replace(landscape=landscape.Recipe(generator="sinai", params={"n_sites": 300}))
+
+
+def test_a_protocol_field_by_a_recipe_parameter():
+    """A 2-D grid over a protocol field and a parameter of the landscape recipe: each point
+    is the single run of its scene, whose recipe has the point's parameter."""
+    ds = scan(RECIPE_SCENE, steps_per_tap=[1, 2], step=[0.5, 2], workers=1, progress=False)
+    assert ds.density.dims == ("steps_per_tap", "step", "realization", "tap")
+    assert ds.step.dtype == np.float64 and ds.step.attrs["units"] == "epsilon"
+    point = {"steps_per_tap": 2, "step": 2.0}
+    point_scene = _point_scene(RECIPE_SCENE, point)
+    assert point_scene.landscape.params == {"n_sites": 300, "step": 2.0} and point_scene.protocol.steps_per_tap == 2
+    single = montecarlo.run(point_scene)
+    np.testing.assert_array_equal(ds.energy.sel(**point).values, single.energy.values)
+    assert not np.array_equal(ds.energy.sel(steps_per_tap=2, step=0.5), ds.energy.sel(**point))
+
+
+def test_taps_and_n_sites_as_counts_of_any_type(tmp_path, monkeypatch):
+    """taps and n_sites are counts (1e3 is 1000, in the store too); a scan over taps keeps
+    the sampled taps of every point, so it needs them as a list."""
+    scene = RECIPE_SCENE.replace(samples=[0, 1, 10, 100])
+    store = tmp_path / "scan.nc"
+    ds = scan(scene, taps=[100, 200], n_sites=[300, 1000], workers=1, store=store, progress=False)
+    assert ds.taps.dtype == np.int64 and ds.n_sites.values.tolist() == [300, 1000]
+    assert ds.tap.values.tolist() == [0, 1, 10, 100]
+    monkeypatch.setattr(scans, "_compute_point", lambda *a: pytest.fail("a stored point was computed again"))
+    again = scan(scene, taps=[1e2, 2e2], n_sites=[3e2, np.float64(1e3)], workers=1, store=store, progress=False)
+    xr.testing.assert_identical(again, ds)
+    with pytest.raises(ValueError, match="holds points of a different scan"):  # another base recipe
+        scan(scene.replace(landscape=landscape.Recipe(generator="sinai", params={"n_sites": 300, "drift": 0.1})),
+             taps=[100, 200], n_sites=[300, 1000], workers=1, store=store, progress=False)
+
+
+@pytest.mark.parametrize("scene, grid, words", [
+    (SCENE, {"taps": [100, 200]}, r"point \{'taps': 200\} samples other taps than point \{'taps': 100\}.*samples=\[\.\.\.\]"),
+    (SCENE.replace(observables=("density", "valleys")), {"walkers": [10, 20]},
+     "scan over walkers cannot record valleys"),
+    (RECIPE_SCENE.replace(observables=("occupation",)), {"n_sites": [300, 400]},
+     "scan over n_sites cannot record occupation"),
+    (SCENE, {"bogus": [1]}, "scan field must be one of 'walkers', 'temperature', 'taps', 'steps_per_tap', "
+                            "'quench' for this scene, got 'bogus'"),
+    (SCENE, {"step": [1.0]}, r"one of .* for this scene \(a landscape parameter needs a landscape.Recipe.*got 'step'"),
+    (RECIPE_SCENE, {"depth": [1.0]}, "'quench', 'n_sites', 'step', 'drift' for this scene, got 'depth'"),  # of traps
+    (RECIPE_SCENE, {"step": [1.0, -1.0]}, "step must be > 0"),
+])
+def test_grids_whose_points_cannot_be_combined_or_run_are_refused_before_any_point(monkeypatch, scene, grid, words):
+    monkeypatch.setattr(scans, "_compute_point", lambda *a: pytest.fail("a point started"))
+    with pytest.raises(ValueError, match=words):
+        scan(scene, workers=1, progress=False, **grid)
+
+
+def test_command_line_grid_over_a_recipe_parameter_and_a_count(tmp_path):
+    from montecarlo.__main__ import main
+
+    path = tmp_path / "scene.toml"
+    path.write_text('walkers = 100\nseed = 3\nrealizations = 1\nsamples = [0, 10, 50]\n'
+                    '[landscape]\ngenerator = "sinai"\nn_sites = 300\n'
+                    '[protocol]\nkind = "tapping"\ntemperature = 1.0\ntaps = 50\n')
+    assert main(["scan", str(path), "--grid", "drift=0,0.1", "--grid", "taps=5e1,100", "--workers", "1",
+                 "--out", str(tmp_path)]) == 0
+    with xr.open_dataset(next(tmp_path.glob("*.nc"))) as ds:
+        assert ds.density.dims == ("drift", "taps", "realization", "tap")
+        assert ds.drift.values.tolist() == [0.0, 0.1] and ds.taps.values.tolist() == [50, 100]
