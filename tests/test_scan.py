@@ -286,3 +286,34 @@ def test_command_line_grid_over_a_recipe_parameter_and_a_count(tmp_path):
     with xr.open_dataset(next(tmp_path.glob("*.nc"))) as ds:
         assert ds.density.dims == ("drift", "taps", "realization", "tap")
         assert ds.drift.values.tolist() == [0.0, 0.1] and ds.taps.values.tolist() == [50, 100]
+
+
+def test_progress_bars_are_text_without_ipywidgets_and_silent_when_off(monkeypatch, capsys):
+    """Without ipywidgets a bar is tqdm's text bar even in a Jupyter kernel (no "IProgress
+    not found" warning), refreshed rarely when stderr is not a terminal; a bar that is
+    off writes nothing."""
+    import importlib.util
+    import sys
+    import types
+    import warnings
+
+    from tqdm.std import tqdm as text_bar
+
+    from _mesocompaction import progress
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "ipywidgets" else real_find_spec(name, *a))
+    monkeypatch.setitem(sys.modules, "ipykernel.zmqshell", types.ModuleType("ipykernel.zmqshell"))  # "a kernel"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert progress.bar_class() == (text_bar, {"mininterval": progress.REDIRECTED_INTERVAL})  # capsys: no tty
+        with progress.progress_bar(10_000, "walk", True) as bar:
+            for _ in range(10_000):
+                bar.update()
+    err = capsys.readouterr().err
+    assert "walk:" in err and err.count("\r") <= 3  # the first refresh and the last, not thousands
+    with progress.progress_bar(10, "walk", False) as bar:
+        bar.update(10)
+    scan(SCENE, workers=1, progress=False, temperature=[0.5, 1.0])
+    assert capsys.readouterr() == ("", "")
