@@ -193,7 +193,7 @@ def _draw_tapping(ds, ax, curve_dim, log_law, realizations):
         if sem is not None:
             s = pick(sem).sel(tap=taps).values
             ax.fill_between(taps, y - s, y + s, color=color, alpha=0.25, lw=0,
-                            label="± standard error" if i == 0 else None)
+                            label="± standard error" if i == len(curves) - 1 else None)
         if realizations and each is not None:
             for r in each["realization"].values:
                 ax.plot(taps, pick(each).sel(realization=r, tap=taps).values, color=color, lw=0.5, alpha=0.5,
@@ -205,7 +205,7 @@ def _draw_tapping(ds, ax, curve_dim, log_law, realizations):
             offset = np.mean(y[last] - slope * np.log(taps[last]))  # = -slope ln t0
             line_y = slope * np.log(taps) + offset
             ax.plot(taps, np.where(line_y >= np.nanmin(y), line_y, np.nan), ls="--", lw=1.0, color=color,
-                    gid="log_law", label=f"{LOG_LAW}, t0 fitted to the last decade" if i == 0 else None)
+                    gid="log_law", label=f"{LOG_LAW}, t0 fitted to the last decade" if i == len(curves) - 1 else None)
     ax.set_xscale("log")
     ax.set_xlabel(f"taps t [{ds['tap'].attrs.get('units', '1')}]")
     ax.set_ylabel(_density_label(ds))

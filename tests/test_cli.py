@@ -9,6 +9,7 @@ import xarray as xr
 
 from montecarlo import scan
 from montecarlo.__main__ import main
+from montecarlo.plotting import NU_MEANING
 from montecarlo.scenefile import load_scene_file
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,12 +70,13 @@ def test_landscape_from_file(tmp_path):
 
 
 @pytest.mark.slow
-def test_demo(tmp_path):
+def test_demo(tmp_path, capsys):
     """The full main job (about 15 s on 2 cores)."""
     assert main(["demo", "--out", str(tmp_path)]) == 0
     ds = xr.open_dataset(tmp_path / "compaction.nc")
     assert ds.sizes["temperature"] >= 3 and int(ds.tap[-1]) >= 10**5
     assert (tmp_path / "compaction.png").exists()
+    assert "density nu: 0 = loosest" in capsys.readouterr().out
 
 
 def test_scan_command_resumes_from_its_store(tmp_path, capsys):
@@ -257,3 +259,28 @@ def test_bad_scene_values_name_the_field_or_file(tmp_path, capsys, text, error, 
     assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("error: ")
+
+
+def test_demo_figure_and_table_say_what_nu_is(tmp_path, monkeypatch, capsys):
+    import montecarlo.__main__ as cli
+
+    monkeypatch.setattr(cli, "DEFAULT_SCENE", _tiny_scene(tmp_path))  # the demo's path on a tiny scene
+    figures = []
+    write = cli._write_figure
+    monkeypatch.setattr(cli, "_write_figure", lambda fig, path: figures.append(fig) or write(fig, path))
+    assert main(["demo", "--out", str(tmp_path / "out")]) == 0
+    (ax,) = figures[0].axes
+    assert len([line for line in ax.get_lines() if line.get_gid() == "log_law"]) == 1
+    assert [text.get_text() for text in ax.texts] == [NU_MEANING]
+    assert cli.NU_LINE in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", [[], ["demo"], ["run"], ["scan"]])
+def test_help_reads_cleanly(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(command + ["--help"])
+    assert exit_.value.code == 0
+    text = capsys.readouterr().out
+    assert "``" not in text and ":func:" not in text
+    if command:
+        assert "--out DIR" in text and "output folder" in text
