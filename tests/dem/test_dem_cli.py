@@ -1,5 +1,7 @@
 """The ``python -m dem_link`` command line: bad input refused in one line, outputs written atomically."""
 
+import re
+
 import pytest
 import xarray as xr
 
@@ -60,11 +62,43 @@ def test_failed_rewrite_keeps_the_earlier_file(tmp_path, monkeypatch, capsys, fa
 
 
 def test_tiny_job_writes_both_files(tmp_path, capsys):
-    assert main(TINY + ["--out", str(tmp_path)]) == 0
+    as_floats = ["--n-spheres", "4e1", "--cycles", "1.0", "--sample-every", "5e2"]  # TINY's counts, as floats
+    assert main(as_floats + TINY[6:] + ["--out", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dem_history.nc", "dem_history.png"]
     with xr.open_dataset(tmp_path / "dem_history.nc") as f:
         assert "phi_J" in f
-    assert "wrote" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "wrote" in out and out.startswith("N=40, 1 cycles")
+
+
+def test_help_reads_cleanly(capsys):
+    """Plain text (no reStructuredText), and every option with its help, units where it has some."""
+    with pytest.raises(SystemExit) as done:
+        main(["--help"])
+    text = capsys.readouterr().out
+    assert done.value.code == 0
+    assert not re.search(r"``|:func:|:class:|\*\*", text)
+    lines = text.splitlines()
+    options = [i for i, line in enumerate(lines) if re.match(r"  -", line) and "--help" not in line]
+    assert len(options) == 9
+    for i in options:  # help on the same line after two spaces, or on the next, indented
+        assert re.search(r"\S  +\S", lines[i].strip()) or re.match(r" {20,}\S", lines[i + 1]), lines[i]
+    for flag, words in [("--phi-min", "[1]"), ("--phi-max", "[1]"), ("--strain-rate", "[1/s]"),
+                        ("--sample-every", "[time steps]"), ("--n-spheres", "default 300")]:
+        block = " ".join(lines[next(i for i in options if lines[i].lstrip().startswith(flag)):][:4])
+        assert words in block, flag
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--n-spheres", "40.5"], "n_spheres must be an integer (a float only with an integral value"),
+    (["--cycles", "abc"], "argument --cycles: must be a whole number, got 'abc'"),
+])
+def test_counts_that_are_not_whole_numbers_are_refused(tmp_path, capsys, args, words):
+    try:
+        code = main(TINY + ["--out", str(tmp_path)] + args)
+    except SystemExit as exc:  # argparse's refusal of what is not a number
+        code = exc.code
+    assert code == 2 and words in capsys.readouterr().err
 
 
 def test_a_run_that_stops_gives_one_error_line(tmp_path, capsys):
