@@ -419,7 +419,8 @@ def _canonical_grid(scene, grid: dict) -> dict:
     for name, values in grid.items():
         if name not in valid:
             hint = ""
-            if name in SCAN_FIELDS and SCAN_FIELDS[name].part == "landscape" and not isinstance(scene.landscape, Recipe):
+            needs_recipe = name in SCAN_FIELDS and SCAN_FIELDS[name].part == "landscape"
+            if needs_recipe and not isinstance(scene.landscape, Recipe):
                 hint = (" (a landscape parameter needs a landscape.Recipe as the scene's landscape: "
                         "in a scene file, give realizations)")
             raise ValueError(f"scan field must be one of {', '.join(map(repr, valid))} for this scene{hint}, "
@@ -439,10 +440,10 @@ def _check_shared_shape(scene, points: list, scenes: list):
     first = scenes[0]
     for point, other in zip(points, scenes):
         if other.sample_taps != first.sample_taps:
-            raise ValueError(f"scan: point {point} samples other taps than point {points[0]} ({len(other.sample_taps)} "
-                             f"taps up to {other.sample_taps[-1]} vs {len(first.sample_taps)} up to "
-                             f"{first.sample_taps[-1]}); the points of a scan must share them: give the scene "
-                             f"samples=[...], a list of taps that every point reaches")
+            raise ValueError(f"scan: point {point} samples other taps than point {points[0]} "
+                             f"({len(other.sample_taps)} taps up to {other.sample_taps[-1]} vs "
+                             f"{len(first.sample_taps)} up to {first.sample_taps[-1]}); the points of a scan "
+                             f"must share them: give the scene samples=[...], a list of taps that every point reaches")
         for observables, field, dim in ((_WALKER_OBSERVABLES, "walkers", "walker"),
                                         (_SITE_OBSERVABLES, "n_sites", "site")):
             asked = [o for o in scene.observables if o in observables]

@@ -159,10 +159,12 @@ def test_integral_floats_are_counts(value):
 
 
 @pytest.mark.parametrize("value, error, words", [
-    (1.5, TypeError, r"taps must be an integer \(a float only with an integral value, such as 1e5\), got 1.5 \(float\)"),
+    (1.5, TypeError,
+     r"taps must be an integer \(a float only with an integral value, such as 1e5\), got 1.5 \(float\)"),
     (np.nan, TypeError, r"taps must be an integer .*got nan \(float\)"),
     (-np.inf, TypeError, r"taps must be an integer .*got -inf \(float\)"),
-    (2.0**53 + 2, TypeError, r"taps must be written as an int above 2\*\*53 = 9007199254740992 .*got 9007199254740994.0"),
+    (2.0**53 + 2, TypeError,
+     r"taps must be written as an int above 2\*\*53 = 9007199254740992 .*got 9007199254740994.0"),
     (True, TypeError, r"taps must be an integer, got True \(bool\)"),
     (np.bool_(False), TypeError, r"taps must be an integer, got .*False_? \(bool"),
     ("10", TypeError, r"taps must be an integer, got '10' \(str\)"),

@@ -257,7 +257,8 @@ def test_taps_and_n_sites_as_counts_of_any_type(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("scene, grid, words", [
-    (SCENE, {"taps": [100, 200]}, r"point \{'taps': 200\} samples other taps than point \{'taps': 100\}.*samples=\[\.\.\.\]"),
+    (SCENE, {"taps": [100, 200]},
+     r"point \{'taps': 200\} samples other taps than point \{'taps': 100\}.*samples=\[\.\.\.\]"),
     (SCENE.replace(observables=("density", "valleys")), {"walkers": [10, 20]},
      "scan over walkers cannot record valleys"),
     (RECIPE_SCENE.replace(observables=("occupation",)), {"n_sites": [300, 400]},
