@@ -35,9 +35,9 @@ def plot_compaction(ds, ax=None, *, x=None, log_law=False, realizations=False):
       density against temperature, as Nowak et al. (PRE 57, 1971 (1998)) plot it against
       the tap amplitude: each point is the last sample of a temperature stage (so give the
       scene samples at the stage ends), joined stage by stage within each ``cycle`` and
-      ``branch`` (each ramp starting from the last point of the one before). Colours tell the cycles, solid lines the ramps up, dashed the ramps
-      down; the first ramp up (the irreversible branch) is drawn thick, the others are
-      labelled reversible. With ``x="tap"`` every sample is drawn against taps (linear).
+      ``branch`` (each ramp starting from the last point of the one before). Colours tell
+      the cycles, solid lines the ramps up, dashed the ramps down; the first ramp up (the
+      irreversible branch) is drawn thick, the others are labelled reversible. With ``x="tap"`` every sample is drawn against taps (linear).
     - **Realizations** (a ``realization`` dimension): the quenched mean
       ``density_quenched`` with a band (against taps) or error bars (against temperature)
       of +- ``density_quenched_sem``, and with ``realizations=True`` one thin line per

@@ -77,8 +77,8 @@ def test_realizations_band_thin_lines_and_log_law():
     ax = plot_compaction(ds, realizations=True, log_law=True)
     assert len(ax.collections) == 1  # the band of +- the standard error
     band = ax.collections[0].get_paths()[0].vertices[:, 1]
-    sem = ds.density_quenched_sem.sel(tap=ds.tap > 0)
-    assert band.max() - band.min() >= float((ds.density_quenched + sem).max() - (ds.density_quenched - sem).min()) - 1e-12
+    mean, sem = ds.density_quenched.sel(tap=ds.tap > 0), ds.density_quenched_sem.sel(tap=ds.tap > 0)
+    assert band.min() == pytest.approx(float((mean - sem).min())) and band.max() == pytest.approx(float((mean + sem).max()))
     assert len(by_gid(ax, "realization")) == 3
     (law,) = by_gid(ax, "log_law")
     t, y = law.get_xdata(), law.get_ydata()
@@ -163,3 +163,13 @@ def test_dem_calibration_plot():
     assert len(by_gid(dem_link.plotting.plot_calibration(cal, predictions=False), "model_predicted")) == 0
     with pytest.raises(ValueError, match="missing \\['model_fitted'"):
         dem_link.plotting.plot_calibration(cal.drop_vars("model_fitted"))
+
+
+def test_long_names_are_short_axis_labels_with_formulas_apart():
+    from montecarlo.results import VARIABLE_ATTRS
+
+    for name, attrs in VARIABLE_ATTRS.items():
+        assert "=" not in attrs["long_name"] and len(attrs["long_name"]) <= 60, name
+        assert attrs["units"], name
+    assert VARIABLE_ATTRS["density"]["long_name"] == "density nu"
+    assert VARIABLE_ATTRS["density"]["formula"].startswith("nu = 1 - (E - v_min) / (v_mean - v_min)")
