@@ -37,7 +37,8 @@ def plot_compaction(ds, ax=None, *, x=None, log_law=False, realizations=False):
       scene samples at the stage ends), joined stage by stage within each ``cycle`` and
       ``branch`` (each ramp starting from the last point of the one before). Colours tell
       the cycles, solid lines the ramps up, dashed the ramps down; the first ramp up (the
-      irreversible branch) is drawn thick, the others are labelled reversible. With ``x="tap"`` every sample is drawn against taps (linear).
+      irreversible branch) is drawn thick, the others are labelled reversible. With
+      ``x="tap"`` every sample is drawn against taps (linear axis).
     - **Realizations** (a ``realization`` dimension): the quenched mean
       ``density_quenched`` with a band (against taps) or error bars (against temperature)
       of +- ``density_quenched_sem``, and with ``realizations=True`` one thin line per

@@ -78,7 +78,8 @@ def test_realizations_band_thin_lines_and_log_law():
     assert len(ax.collections) == 1  # the band of +- the standard error
     band = ax.collections[0].get_paths()[0].vertices[:, 1]
     mean, sem = ds.density_quenched.sel(tap=ds.tap > 0), ds.density_quenched_sem.sel(tap=ds.tap > 0)
-    assert band.min() == pytest.approx(float((mean - sem).min())) and band.max() == pytest.approx(float((mean + sem).max()))
+    assert band.min() == pytest.approx(float((mean - sem).min()))
+    assert band.max() == pytest.approx(float((mean + sem).max()))
     assert len(by_gid(ax, "realization")) == 3
     (law,) = by_gid(ax, "log_law")
     t, y = law.get_xdata(), law.get_ydata()
