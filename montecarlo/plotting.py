@@ -31,14 +31,18 @@ def plot_compaction(ds, ax=None, *, x=None, log_law=False, realizations=False):
     - **Tapping** (one temperature per run; ``temperature`` scalar or a scan dimension):
       density against taps t on a log axis (tap 0, the initial state, is left out), one
       curve per value of the first scan dimension (``temperature`` if scanned).
-    - **Annealing, Schedule, Jump** (``temperature`` a coordinate on ``tap``): by default
-      density against temperature, as Nowak et al. (PRE 57, 1971 (1998)) plot it against
-      the tap amplitude: each point is the last sample of a temperature stage (so give the
+    - **Annealing** (``temperature``, ``cycle`` and ``branch`` coordinates on ``tap``): by
+      default density against temperature, as Nowak et al. (PRE 57, 1971 (1998)) plot it
+      against the tap amplitude: each point is the last sample of a temperature stage (so give the
       scene samples at the stage ends), joined stage by stage within each ``cycle`` and
       ``branch`` (each ramp starting from the last point of the one before). Colours tell
       the cycles, solid lines the ramps up, dashed the ramps down; the first ramp up (the
       irreversible branch) is drawn thick, the others are labelled reversible. With
-      ``x="tap"`` every sample is drawn against taps (linear axis).
+      ``x="tap"`` every sample is drawn against taps (linear axis: the stages are equal).
+    - **Schedule, Jump** (``temperature`` and ``stage`` on ``tap``): by default density
+      against taps on a log axis, as memory experiments show it (tap 0 left out), one
+      line through the stages; ``x="temperature"`` draws the end of each stage against its
+      temperature.
     - **Realizations** (a ``realization`` dimension): the quenched mean
       ``density_quenched`` with a band (against taps) or error bars (against temperature)
       of +- ``density_quenched_sem``, and with ``realizations=True`` one thin line per
@@ -52,7 +56,7 @@ def plot_compaction(ds, ax=None, *, x=None, log_law=False, realizations=False):
     ax : matplotlib.axes.Axes or sequence of Axes, optional
         Where to draw: one Axes per panel. New axes if left out.
     x : {"tap", "temperature"}, optional
-        The abscissa; ``"temperature"`` for a temperature ramp, else ``"tap"``, if left out.
+        The abscissa; ``"temperature"`` for an Annealing result, else ``"tap"``, if left out.
     log_law : bool
         Draw beside each Tapping curve the log law ``nu = (4/3) (T / (v_mean - v_min))
         ln(t / t0)`` (dashed, same colour; docs/model.md): its slope is the prediction,
@@ -93,7 +97,8 @@ def plot_compaction(ds, ax=None, *, x=None, log_law=False, realizations=False):
         raise ValueError("plot_compaction needs a result Dataset with a 'density' variable over 'tap' "
                          "(a scene whose observables include 'density')")
     ramp = "temperature" in ds.coords and "tap" in ds["temperature"].dims
-    x = ("temperature" if ramp else "tap") if x is None else x
+    annealing = ramp and "cycle" in ds.coords and "tap" in ds["cycle"].dims
+    x = ("temperature" if annealing else "tap") if x is None else x
     if x not in ("tap", "temperature"):
         raise ValueError(f"x must be 'tap' or 'temperature', got {x!r}")
     if x == "temperature" and not ramp:
@@ -127,7 +132,7 @@ def plot_compaction(ds, ax=None, *, x=None, log_law=False, realizations=False):
         if x == "temperature":
             _draw_ramp_against_temperature(sub, a, realizations)
         elif ramp:
-            _draw_ramp_against_taps(sub, a, realizations)
+            _draw_ramp_against_taps(sub, a, realizations, log=not annealing)
         else:
             _draw_tapping(sub, a, curve_dim, log_law, realizations)
         if facet_dim is not None:
@@ -225,13 +230,16 @@ def _groups(ds):
     return names, groups
 
 
-def _ramp_style(names, key, first):
+def _ramp_style(ds, names, key, first):
     labels = dict(zip(names, key))
     cycle = int(labels.get("cycle", 1))
     style = {"color": f"C{(cycle - 1) % 10}", "ls": "--" if labels.get("branch") == "down" else "-",
              "marker": "o", "ms": 4, "lw": 2.2 if first else 1.2}
-    if not names:
-        return {**style, "label": "stages in order"}
+    if not names:  # one line through the stages
+        along = ds["temperature"].values
+        temperatures = [t for i, t in enumerate(along) if i == 0 or t != along[i - 1]]
+        units = ds["temperature"].attrs.get("units", "")
+        return {**style, "label": f"T = {' → '.join(f'{t:g}' for t in temperatures)} {units}"}
     words = ", ".join(f"{n} {v}" for n, v in labels.items())
     return {**style, "label": f"{words} ({'irreversible' if first else 'reversible'})"}
 
@@ -247,7 +255,7 @@ def _draw_ramp_against_temperature(ds, ax, realizations):
     for g, (key, members) in enumerate(groups.items()):
         idx = previous[-1:] + [i for i in members if i in ends]  # each ramp starts where the last ended
         previous = idx
-        style = _ramp_style(names, key, g == 0)
+        style = _ramp_style(ds, names, key, g == 0)
         y = mean.isel(tap=idx).values
         if sem is None:
             ax.plot(temperature[idx], y, **style)
@@ -263,15 +271,15 @@ def _draw_ramp_against_temperature(ds, ax, realizations):
     ax.legend(title="end of each temperature stage", fontsize=8)
 
 
-def _draw_ramp_against_taps(ds, ax, realizations):
+def _draw_ramp_against_taps(ds, ax, realizations, log):
     mean, sem, each = _density(ds)
     taps = ds["tap"].values
     names, groups = _groups(ds)
     previous = []
     for g, (key, members) in enumerate(groups.items()):
-        idx = previous[-1:] + members  # each ramp starts where the last ended
+        idx = previous[-1:] + [i for i in members if taps[i] > 0 or not log]  # from where the last ramp ended
         previous = idx
-        style = _ramp_style(names, key, g == 0)
+        style = _ramp_style(ds, names, key, g == 0)
         y = mean.isel(tap=idx).values
         ax.plot(taps[idx], y, **{**style, "marker": "."})
         if sem is not None:
@@ -281,9 +289,11 @@ def _draw_ramp_against_taps(ds, ax, realizations):
             for r in each["realization"].values:
                 ax.plot(taps[idx], each.sel(realization=r).isel(tap=idx).values, color=style["color"],
                         lw=0.5, alpha=0.5, gid="realization")
+    if log:
+        ax.set_xscale("log")
     ax.set_xlabel(f"taps t [{ds['tap'].attrs.get('units', '1')}]")
     ax.set_ylabel(_density_label(ds))
-    ax.grid(True, alpha=0.3)
+    ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
 
 

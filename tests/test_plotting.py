@@ -71,6 +71,19 @@ def test_annealing_against_taps_and_refusals(annealing):
         plot_compaction(no_stats, log_law=True)
 
 
+def test_jump_against_taps_and_schedule_against_temperature():
+    jump = montecarlo.Jump(temperature_before=0.5, temperature_after=1.0, taps_before=100, taps_after=100)
+    ds = montecarlo.run(tapping_scene(protocol=jump), engine="exact", progress=False)
+    ax = plot_compaction(ds)  # memory experiments: against taps, log axis
+    (line,) = ax.get_lines()
+    assert ax.get_xscale() == "log" and line.get_label() == "T = 0.5 → 1 epsilon"
+    np.testing.assert_array_equal(line.get_xdata(), ds.tap.values[1:])
+    schedule = montecarlo.Schedule(stages=[(0.5, 20), (1.0, 20), (0.7, 20)])
+    ds = montecarlo.run(tapping_scene(protocol=schedule, samples=[0, 20, 40, 60]), engine="exact", progress=False)
+    (line,) = plot_compaction(ds, x="temperature").get_lines()
+    np.testing.assert_array_equal(line.get_xdata(), [0.5, 1.0, 0.7])
+
+
 def test_realizations_band_thin_lines_and_log_law():
     recipe = landscape.Recipe(generator="sinai", params={"n_sites": 400})
     ds = montecarlo.run(tapping_scene(landscape=recipe, realizations=3), engine="exact", progress=False)
