@@ -56,6 +56,7 @@ class Recipe:
         if "n_sites" not in params:
             raise ValueError(f"params of generator {self.generator!r} must give n_sites")
         n_sites = check_integer("params.n_sites", params["n_sites"], minimum=2)
+        params["n_sites"] = n_sites  # 1e3 written as a float describes the same recipe as 1000
         check_memory(f"a {self.generator} landscape", 3 * 8 * n_sites)
         if n_sites <= 100_000:
             GENERATORS[self.generator](**params, seed=0)  # the generator checks every value

@@ -53,7 +53,8 @@ def sample_taps(samples, last: int, protocol_default=None) -> tuple[int, ...]:
         if protocol_default is not None:
             return tuple(protocol_default)
         return log_spaced_taps(min(DEFAULT_SAMPLES, last + 1), last)
-    if isinstance(samples, (int, np.integer)) and not isinstance(samples, bool):
+    if isinstance(samples, (int, np.integer, float, np.floating)) and not isinstance(samples, bool):
+        samples = check_integer("samples", samples)  # a count: 50 or 5e1
         if not 2 <= samples <= last + 1:
             raise ValueError(f"samples must be between 2 and taps + 1 = {last + 1} when an int, got {samples}")
         return log_spaced_taps(int(samples), last)

@@ -89,7 +89,7 @@ def test_recipes():
     "call, error, words",
     [
         (lambda: landscape.traps(1), ValueError, "n_sites must be >= 2"),
-        (lambda: landscape.traps(10.0), TypeError, "n_sites must be an integer"),
+        (lambda: landscape.traps(10.5), TypeError, "n_sites must be an integer"),
         (lambda: landscape.traps(10, depth=0.0), ValueError, "depth must be > 0"),
         (lambda: landscape.traps(10, depth=float("nan")), ValueError, "depth must not be NaN"),
         (lambda: landscape.traps(10, boundary="open"), ValueError, "boundary must be one of"),

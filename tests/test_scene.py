@@ -149,3 +149,14 @@ def test_integral_floats_are_counts(tmp_path):
     from_file, _ = load_scene_file(path)
     assert (from_file.walkers, from_file.n_sites, from_file.protocol.taps) == (10, 100, 100)
     assert from_file.to_json() == scene(protocol=Tapping(temperature=1.0, taps=100)).to_json()
+
+
+def test_a_count_of_samples_and_a_recipe_size_may_be_written_as_integral_floats():
+    import landscape as ls_module
+    recipe = ls_module.Recipe(generator="sinai", params={"n_sites": 1e3})
+    assert recipe.describe() == {"generator": "sinai", "n_sites": 1000}  # the same recipe as 1000
+    scene = Scene(landscape=ls_module.sinai(100, seed=1), walkers=10, samples=5.0,
+                  protocol=Tapping(temperature=1.0, taps=100))
+    assert scene.sample_taps == (0, 1, 5, 22, 100)
+    with pytest.raises(TypeError, match="samples must be an integer"):
+        scene.replace(samples=5.5)
