@@ -98,7 +98,8 @@ def _write_figure(fig, path: Path) -> Path:
 
 def _parse_grid(items) -> dict:
     """``["temperature=0.5,1,2"]`` -> ``{"temperature": [0.5, 1.0, 2.0]}``; all-integer values stay
-    ints (``steps_per_tap=1,2``), and ``scan`` makes each value its field's type, so
+    ints (``steps_per_tap=1,2``), true/false are booleans (``quench=false,true``), and ``scan``
+    makes each value its field's type, so
     ``temperature=1,2`` is the same scan as ``temperature=[1.0, 2.0]`` in Python."""
     grid = {}
     for item in items:
@@ -106,14 +107,20 @@ def _parse_grid(items) -> dict:
         if not sep or not values:
             raise ValueError(f"--grid must read NAME=V1,V2,..., got {item!r}")
         words = values.split(",")
+        if all(w.lower() in _BOOLEANS for w in words):  # quench=false,true
+            grid[name] = [_BOOLEANS[w.lower()] for w in words]
+            continue
         try:
             grid[name] = [int(w) for w in words]
         except ValueError:
             try:
                 grid[name] = [float(w) for w in words]
             except ValueError:
-                raise ValueError(f"--grid {name} needs numbers, got {values!r}") from None
+                raise ValueError(f"--grid {name} needs numbers (or true/false), got {values!r}") from None
     return grid
+
+
+_BOOLEANS = {"true": True, "false": False}
 
 
 def _scan_file(path, grid_items, store, workers, out: Path):

@@ -284,3 +284,12 @@ def test_help_reads_cleanly(command, capsys):
     assert "``" not in text and ":func:" not in text
     if command:
         assert "--out DIR" in text and "output folder" in text
+
+
+def test_scan_command_takes_booleans_for_the_quench(tmp_path):
+    from montecarlo.__main__ import _parse_grid
+    assert _parse_grid(["quench=false,True"]) == {"quench": [False, True]}
+    assert main(["scan", str(EXAMPLE), "--grid", "quench=false,true", "--workers", "1",
+                 "--out", str(tmp_path)]) == 0
+    with xr.open_dataset(tmp_path / "small_scene_scan.nc") as f:
+        assert f.quench.values.tolist() == [False, True]
