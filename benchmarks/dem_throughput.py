@@ -1,31 +1,45 @@
-"""DEM throughput: particle-steps per second, 1 and 2 threads, neighbour search apart.
+"""DEM throughput: particle-steps per second, 1 and 2 threads, and where the time goes.
 
 N = 2197 (13^3) spheres of the seed's material at the default step:
   - phi = 0.70: dense, jammed (compressed from a random start, relaxed with a
     strong drag, then run with the seed's material at fixed box);
   - phi = 0.30: a gas (random start with random velocities of 1 m/s).
-Each figure is the best of 3 runs (the 2 cores are shared with other work).
-The neighbour-search share is (number of Verlet-list rebuilds during the run)
-x (time of one rebuild from cell lists, timed separately on the same state).
-Also reports the wall time recorded in the shipped reference history.
+1 and 2 threads are measured side by side: rounds alternate 1, 2, 1, 2, ...
+from the same state, and each figure is the best round (the 2 cores are shared
+with other work: the best round is the least disturbed one). The 1-minute load
+average is written with every row. ``Simulation.advance`` chooses one thread
+for a thin Verlet list (``simulation.parallel_worthwhile``) and otherwise times
+slices of steps on 1 and on 2 threads and goes on with the faster
+(``simulation.ADAPTIVE_THREADS``); the rows "forced parallel" run every step on
+2 threads, as the kernels alone scale.
 
-Run:  NUMBA_CACHE_DIR=/tmp/numba_dem python benchmarks/dem_throughput.py [--steps 4000]
-Writes the markdown table to benchmarks/dem_throughput.md as well.
+The second table times each kernel of a step alone, called directly at 1 and
+2 threads (alternating, best of several): an empty parallel region (the
+start-up cost of one prange), the pair forces into the chunk buffers, the
+merge of the buffers (the memory work of the kick region, which merges them
+inside the half kick), a Verlet-list rebuild from cell lists (and its share
+per step, from the number of rebuilds of the run), and the whole step.
+
+Run:  NUMBA_CACHE_DIR=/tmp/numba_dem python benchmarks/dem_throughput.py [--steps 4000] [--readme]
+Writes the markdown to benchmarks/dem_throughput.md (and with --readme into
+README.md between the dem_throughput markers).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import time
 from pathlib import Path
 
 import numba
 import numpy as np
+from numba import njit, prange
 
 import dem_link
-from dem_link import Material, Packing, Simulation, prepare, random_packing
-from dem_link import _kernels
+from dem_link import Material, Packing, Simulation, _kernels, prepare, random_packing
+from dem_link import simulation as _simulation
 
 
 def states(n_spheres):
@@ -39,72 +53,178 @@ def states(n_spheres):
     return {"0.70": dense, "0.30": gas}
 
 
-def bench(p, threads, steps, repeats=3):
-    """Best of ``repeats`` runs of ``steps`` steps from the same state (the machine
-    is shared: the best run is the least disturbed one)."""
-    numba.set_num_threads(threads)
-    Simulation(p).advance(200)  # warm-up (and compilation on the first call)
-    wall = np.inf
-    for _ in range(repeats):
+@njit(parallel=True, cache=True)
+def _empty_region(x):
+    for c in prange(x.shape[0]):
+        x[c] += 1.0
+
+
+def _load():
+    return os.getloadavg()[0]
+
+
+def _run_once(p, steps, force_parallel):
+    """One run of ``steps`` steps from ``p``: (wall, rebuilds, share of the steps
+    run on more than one thread, Simulation). ``force_parallel``: without the
+    choice of one thread (static and measured), as the kernels alone scale."""
+    saved = _simulation.PARALLEL_MIN_PAIRS, _simulation.ADAPTIVE_THREADS
+    if force_parallel:
+        _simulation.PARALLEL_MIN_PAIRS, _simulation.ADAPTIVE_THREADS = 0.0, False
+    try:
         sim = Simulation(p)
         r0 = sim.n_rebuilds
         t = time.perf_counter()
         sim.advance(steps)
-        w = time.perf_counter() - t
-        if w < wall:
-            wall, nreb = w, sim.n_rebuilds - r0
-    reps = 20
+        wall = time.perf_counter() - t
+        return wall, sim.n_rebuilds - r0, sim.parallel_steps / steps, sim
+    finally:
+        _simulation.PARALLEL_MIN_PAIRS, _simulation.ADAPTIVE_THREADS = saved
+
+
+def throughput(st, steps, rounds, maxt):
+    """Rows (phi, threads, result) of whole runs, 1 and maxt threads alternating,
+    and maxt threads forced parallel."""
+    rows = []
+    for phi, p in st.items():
+        modes = [(1, False), (maxt, False), (maxt, True)]
+        best = {}
+        for th, forced in modes:
+            numba.set_num_threads(th)
+            _run_once(p, 200, forced)  # warm-up (and compilation on the first call)
+        for _ in range(rounds):
+            for th, forced in modes:
+                numba.set_num_threads(th)
+                load = _load()
+                wall, nreb, share, sim = _run_once(p, steps, forced)
+                key = (th, forced)
+                if key not in best or wall < best[key]["wall"]:
+                    best[key] = {"wall": wall, "rebuilds": nreb, "share": share, "load": load,
+                                 "pps": p.n_spheres * steps / wall, "pairs": float(sim.nn.mean()),
+                                 "z": sim.measure()["coordination_all"]}
+        for th, forced in modes:
+            rows.append((phi + (" forced parallel" if forced else ""), th, best[(th, forced)]))
+    return rows
+
+
+def _best_time(f, reps):
+    f()
     t = time.perf_counter()
     for _ in range(reps):
+        f()
+    return (time.perf_counter() - t) / reps
+
+
+def kernel_times(p, steps, rounds, maxt):
+    """Per-kernel seconds per call at 1 and maxt threads (alternating, best)."""
+    sim = Simulation(p)
+    sim.advance(50)
+    m = sim.material
+    rates = np.zeros(3)
+    x = np.zeros(_kernels.N_CHUNKS)
+    probe = Simulation(p)
+    probe.advance(steps)
+    rebuilds_per_step = (probe.n_rebuilds - 1) / steps
+
+    def pair():
+        _kernels.pair_forces(sim.pos, sim.vpred, sim.radius, sim.box, rates, m.k_n,
+                             m.gamma_n, sim.nbr, sim.nn, sim.bounds, sim.fbuf)
+
+    def merge():
+        _kernels.merge_forces(sim.fbuf, sim.vel, m.gamma_b, sim.force)
+
+    def build():
         _kernels.build_neighbours(sim.pos, sim.radius, sim.box, sim.skin, sim.rc_max,
                                   sim.nbr, sim.nn)
-    t_build = (time.perf_counter() - t) / reps
-    return {"pps": p.n_spheres * steps / wall, "wall": wall, "rebuilds": nreb,
-            "nsearch": nreb * t_build, "pairs": float(sim.nn.mean()),
-            "z": sim.measure()["coordination_all"]}
+
+    def step():
+        _kernels.run_steps(sim.pos, sim.vel, sim.force, sim.vpred, sim.radius, sim.inv_mass,
+                           sim.box, rates, np.ones(3), m.k_n, m.gamma_n, m.gamma_b, sim.dt,
+                           200, sim.nbr, sim.nn, sim.ref_s, sim.ref_box, sim.skin,
+                           sim.rc_max, sim.bounds, sim.fbuf, sim.v2_max, sim.scratch)
+
+    kernels = [("empty parallel region", lambda: _empty_region(x), 300, 1),
+               ("pair forces", pair, 100, 1), ("force merge", merge, 100, 1),
+               ("list rebuild (per call)", build, 10, 1),
+               ("whole step (run_steps, 200 steps a call)", step, 1, 200)]
+    res = {}
+    loads = []
+    for _ in range(rounds):
+        for th in sorted({1, maxt}):
+            numba.set_num_threads(th)
+            loads.append(_load())
+            for name, f, reps, per in kernels:
+                t = _best_time(f, reps) / per
+                res[(name, th)] = min(res.get((name, th), np.inf), t)
+    sim.fbuf[:] = 0.0
+    return res, [k[0] for k in kernels], rebuilds_per_step, (min(loads), max(loads))
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n-spheres", type=int, default=2197)
     ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--readme", action="store_true", help="also write the table into README.md")
     args = ap.parse_args()
     st = states(args.n_spheres)
-    load0 = os.getloadavg()[0]
     maxt = min(2, numba.config.NUMBA_NUM_THREADS)
-    rows = []
-    base = {}
-    for phi, p in st.items():
-        for th in sorted({1, maxt}):
-            r = bench(p, th, args.steps)
-            base.setdefault(phi, r["pps"])
-            rows.append((phi, th, r, r["pps"] / base[phi]))
+    load0 = _load()
+    rows = throughput(st, args.steps, args.rounds, maxt)
     lines = [f"DEM throughput, N = {args.n_spheres}, default step "
              f"({dem_link.Material().default_time_step():.3g} s), {args.steps} steps, "
-             f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} cores visible, "
-             f"best of 3; 1-min load average {load0:.2f} before and "
-             f"{os.getloadavg()[0]:.2f} after (2 cores shared with other work: with "
-             f"a load above 1 the 2-thread figures collapse)", "",
-             "| phi | threads | particle-steps/s | per thread | speed-up | list pairs/particle "
-             "| contacts/particle | rebuilds | neighbour search |",
+             f"numba {numba.__version__} ({numba.threading_layer()} threads, OMP_WAIT_POLICY="
+             f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}), "
+             f"{numba.config.NUMBA_NUM_THREADS} cores visible, 1 and {maxt} threads alternating, "
+             f"best of {args.rounds} rounds; 1-min load average {load0:.2f} at the start "
+             f"(2 cores shared with other work: with a load above 1 the 2-thread figures "
+             f"collapse)", "",
+             "| phi | threads | steps on 2 threads | particle-steps/s | speed-up | list pairs/particle "
+             "| contacts/particle | rebuilds | load |",
              "|---|---|---|---|---|---|---|---|---|"]
-    for phi, th, r, sp in rows:
-        lines.append(f"| {phi} | {th} | {r['pps']:.3g} | {r['pps'] / th:.3g} | {sp:.2f} | "
-                     f"{r['pairs']:.2f} | {r['z']:.2f} | {r['rebuilds']} | "
-                     f"{r['nsearch']:.3f} s of {r['wall']:.2f} s "
-                     f"({100 * r['nsearch'] / r['wall']:.0f} %) |")
+    base = {}
+    for phi, th, r in rows:
+        b = base.setdefault(phi.split()[0], r["pps"])
+        lines.append(f"| {phi} | {th} | {100 * r['share']:.0f} % | {r['pps']:.3g} | {r['pps'] / b:.2f} | "
+                     f"{r['pairs']:.2f} | {r['z']:.2f} | {r['rebuilds']} | {r['load']:.2f} |")
+    lines += ["", "Where the time goes: each kernel alone, microseconds per call "
+              "(per step for the whole step), 1 and 2 threads alternating, best of "
+              f"{args.rounds} rounds; a rebuild's share per step is its time x the rebuilds "
+              "per step of the run.", "",
+              "| phi | kernel | 1 thread | 2 threads | speed-up | load |",
+              "|---|---|---|---|---|---|"]
+    for phi, p in st.items():
+        res, names, rps, (lo, hi) = kernel_times(p, args.steps, args.rounds, maxt)
+        for name in names:
+            a, b = res[(name, 1)], res[(name, maxt)]
+            lines.append(f"| {phi} | {name} | {1e6 * a:.1f} | {1e6 * b:.1f} | {a / b:.2f} | "
+                         f"{lo:.2f}-{hi:.2f} |")
+        name = "list rebuild (per call)"
+        a, b = res[(name, 1)] * rps, res[(name, maxt)] * rps
+        lines.append(f"| {phi} | list rebuild (per step, {rps:.4f} a step) | {1e6 * a:.1f} | "
+                     f"{1e6 * b:.1f} | {a / b if b else 1:.2f} | {lo:.2f}-{hi:.2f} |")
+    lines.append("")
+    lines.append(f"1-min load average {_load():.2f} at the end.")
+    table = "\n".join(lines)
     try:
         ref = dem_link.load_reference()
+        wall = float(ref.attrs.get("wall_time_s", "nan"))
         lines += ["", f"Shipped reference history (N = {ref.attrs['n_spheres']}, "
-                  f"{ref.sizes['cycle']} cycles x {ref.sizes['phi_max']} amplitudes x "
-                  f"{ref.sizes['packing']} packings): "
-                  f"wall time {ref.attrs.get('wall_time_s', 'n/a')} s "
-                  f"(scripts/make_dem_reference.py, 1 thread)."]
+                  f"{ref.sizes['phi_max']} amplitudes x {ref.sizes['packing']} packings x "
+                  f"{ref.sizes['cycle']} cycles, and the shear series): wall time {wall:.0f} s "
+                  f"(scripts/make_dem_reference.py, 1 thread, load 2.4-4.8)."]
     except (FileNotFoundError, OSError):
         pass
     text = "\n".join(lines)
     print(text)
     (Path(__file__).parent / "dem_throughput.md").write_text(text + "\n")
+    if args.readme:
+        readme = Path(__file__).parent.parent / "README.md"
+        s = readme.read_text()
+        new, n = re.subn(r"(<!-- dem_throughput:start -->\n).*?(\n<!-- dem_throughput:end -->)",
+                         lambda m: m.group(1) + table + m.group(2), s, flags=re.S)
+        if n != 1:
+            raise SystemExit("README.md has no dem_throughput markers")
+        readme.write_text(new)
 
 
 if __name__ == "__main__":

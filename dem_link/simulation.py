@@ -56,15 +56,103 @@ PREPARE_STEP_STRAIN = 2e-5
 #: threads make it much slower). Results do not depend on the thread count.
 PARALLEL_MIN_N = 1000
 
+#: Above :data:`PARALLEL_MIN_N` the kernels still run on one thread while the
+#: Verlet list holds fewer than this many pairs per sphere (a gas) and the work
+#: per step, spheres plus list pairs, is below :data:`PARALLEL_MIN_WORK`. Each
+#: step has two parallel regions (kick and drift, then the pair forces); their
+#: cost is fixed per step, and a gas has too little work per sphere to pay for
+#: it: N = 2197, phi = 0.30, 0.82 pairs per sphere ran at 0.55x on 2 threads,
+#: the dense hold (phi = 0.70, 4.8 pairs per sphere) at 1.18x
+#: (benchmarks/dem_throughput.md).
+PARALLEL_MIN_PAIRS = 2.0
+
+#: Work per step (spheres + Verlet-list pairs) from which a gas runs parallel
+#: all the same: the fixed cost of the regions is then a small share.
+PARALLEL_MIN_WORK = 40_000
+
+
+def parallel_worthwhile(n_spheres: int, list_pairs: int) -> bool:
+    """Whether the kernels of a step of ``n_spheres`` spheres with ``list_pairs``
+    Verlet-list pairs run on the caller's numba threads (else on one)."""
+    if n_spheres < PARALLEL_MIN_N:
+        return False
+    return (list_pairs >= PARALLEL_MIN_PAIRS * n_spheres
+            or n_spheres + list_pairs >= PARALLEL_MIN_WORK)
+
+
+#: Measured choice (see :class:`_ThreadChoice`): where the static rule allows
+#: threads, ``advance`` runs its steps in slices of :data:`THREAD_SLICE` steps
+#: and times them on one thread and on the caller's threads; the faster goes on.
+#: On a machine shared with other work a parallel region waits for a thread
+#: that the system has taken away (measured: an empty region of 2 µs took 7 ms
+#: at a load of 5 on 2 cores), and the steps run many times slower than on one
+#: thread. Results do not depend on the choice.
+ADAPTIVE_THREADS = True
+
+#: Steps per slice of the measured choice; a trial of the other choice runs
+#: :data:`THREAD_PROBE` steps only (a collapsed parallel slice can be 50x slower),
+#: and no slice of fewer steps is timed.
+THREAD_SLICE = 250
+THREAD_PROBE = 25
+
+#: A Verlet-list rebuild costs about this many steps (measured: 4.9 ms against
+#: 0.17 ms a step, N = 2197, phi = 0.70, on 1 and on 2 threads alike), so a
+#: timed slice counts ``steps + THREAD_REBUILD_STEPS * rebuilds`` units of work.
+THREAD_REBUILD_STEPS = 28
+
+
+class _ThreadChoice:
+    """One thread or the caller's, chosen by the measured wall time per step.
+
+    The first slice runs on one thread, a short one (:data:`THREAD_PROBE` steps)
+    on the caller's threads; then the faster runs, and the other is tried again
+    after ``wait`` slices (16, doubled each time it loses again, at most 512), so
+    a change of the machine's load is followed.
+    """
+
+    FIRST_WAIT = 16
+    MAX_WAIT = 512
+
+    def __init__(self):
+        self.per_step = {False: None, True: None}
+        self.choice = True
+        self.wait = self.FIRST_WAIT
+        self.count = 0
+
+    def next(self) -> tuple[bool, int]:
+        """Whether the next slice runs parallel, and its most steps."""
+        if self.per_step[False] is None:
+            return False, THREAD_SLICE
+        if self.per_step[True] is None:
+            return True, THREAD_PROBE
+        self.count += 1
+        if self.count >= self.wait:
+            self.count = 0
+            return not self.choice, THREAD_PROBE
+        return self.choice, THREAD_SLICE
+
+    def record(self, parallel: bool, seconds_per_step: float) -> None:
+        """Note the wall time per unit of work of a slice run ``parallel`` or not."""
+        self.per_step[parallel] = seconds_per_step
+        if self.per_step[True] is None or self.per_step[False] is None:
+            return
+        best = self.per_step[True] < self.per_step[False]
+        if best != self.choice:
+            self.choice = best
+            self.wait = self.FIRST_WAIT
+            self.count = 0
+        elif parallel != self.choice:
+            self.wait = min(2 * self.wait, self.MAX_WAIT)
+
 
 @contextlib.contextmanager
-def _kernel_threads(n_spheres: int):
-    """One numba thread inside the block for fewer than :data:`PARALLEL_MIN_N` spheres.
+def _kernel_threads(parallel: bool):
+    """One numba thread inside the block unless ``parallel``.
 
     ``numba.set_num_threads`` is a setting of the calling thread, not of the
     kernels, so the caller's count is put back on leaving, also on an exception.
     """
-    if n_spheres >= PARALLEL_MIN_N:
+    if parallel:
         yield
         return
     threads = numba.get_num_threads()
@@ -162,6 +250,9 @@ class Simulation:
         self.ref_s = np.zeros((n, 3))
         self.ref_box = self.box.copy()
         self.n_rebuilds = 0
+        #: steps run on more than one thread (the rest on one), and their chooser
+        self.parallel_steps = 0
+        self._threads = _ThreadChoice()
         self.rebuild()
         if packing.forces is None:
             self.force = np.zeros((n, 3))
@@ -271,14 +362,37 @@ class Simulation:
                     f"use a smaller rate")
         saved = self.get_state()
         mat = self.material
-        with _kernel_threads(self.n_spheres):
-            nbr, status, done, nreb = _kernels.run_steps(
-                self.pos, self.vel, self.force, self.vpred, self.radius, self.inv_mass,
-                self.box, rates, grow, mat.k_n, mat.gamma_n, mat.gamma_b, self.dt, n_steps,
-                self.nbr, self.nn, self.ref_s, self.ref_box, self.skin, self.rc_max,
-                self.bounds, self.fbuf, self.v2_max, self.scratch)
-        self.nbr = nbr
-        self.n_rebuilds += nreb
+        parallel = (numba.get_num_threads() > 1
+                    and parallel_worthwhile(self.n_spheres, int(self.nn.sum(dtype=np.int64))))
+        adaptive = parallel and ADAPTIVE_THREADS
+        done = 0
+        left = n_steps
+        while left > 0:
+            # slices continue bit for bit: the grouping of steps into kernel calls
+            # changes no bit (see _kernels.run_steps)
+            if adaptive:
+                par, most = self._threads.next()
+                m = min(left, most)
+            else:
+                par, m = parallel, left
+            t0 = _time.perf_counter()
+            with _kernel_threads(par):
+                nbr, status, did, nreb = _kernels.run_steps(
+                    self.pos, self.vel, self.force, self.vpred, self.radius, self.inv_mass,
+                    self.box, rates, grow, mat.k_n, mat.gamma_n, mat.gamma_b, self.dt, m,
+                    self.nbr, self.nn, self.ref_s, self.ref_box, self.skin, self.rc_max,
+                    self.bounds, self.fbuf, self.v2_max, self.scratch)
+            wall = _time.perf_counter() - t0
+            self.nbr = nbr
+            self.n_rebuilds += nreb
+            done += did
+            if par:
+                self.parallel_steps += did
+            if status != _kernels.STATUS_OK:
+                break
+            if adaptive and m >= THREAD_PROBE:
+                self._threads.record(par, wall / (m + THREAD_REBUILD_STEPS * nreb))
+            left -= m
         if status == _kernels.STATUS_OK and not (np.einsum("ij,ij->i", self.vel, self.vel).max()
                                                  <= self.v2_max):
             # the kernel does not check the closing half kick of the last step
