@@ -29,10 +29,13 @@ import os
 import time
 import numpy as np
 import matplotlib.pyplot as plt
+import numba
 import landscape
 import montecarlo
 
 QUICK = bool(os.environ.get('MESOCOMPACTION_QUICK'))  # set in CI: small sizes
+# On a machine shared with other work two numba threads can be far slower than one: in CI, one.
+numba.set_num_threads(1 if QUICK else numba.config.NUMBA_NUM_THREADS)
 """
 
 NU_EQ = """
@@ -62,7 +65,7 @@ amplitudes, with and without a quench at the end of each tap, against the logari
 of the renormalisation group, out to astronomically long times, and into equilibrium.
 """),
     code(SETUP + """
-N_SITES = 20_000 if QUICK else 100_000
+N_SITES = 5_000 if QUICK else 20_000
 WALKERS = 1_000 if QUICK else 10_000
 TAPS = 10**4 if QUICK else 10**5
 TEMPERATURES = [0.5, 1.0, 2.0]
@@ -160,10 +163,12 @@ slopes = montecarlo.fit.loglinear(free_taps.density.sel(tap=slice(100, None))).v
 (slopes * span / free_taps.temperature).to_series().rename('slope / (T / (v_mean - v_min)), law: 4/3')
 """),
     md("""
-Compare the slopes, not the offsets: the shift t0 = e^4 was measured at T = step = 1 and differs
-at other temperatures. The law is asymptotic (step, T ≪ Γ ≪ Γ_eq): at T = 1 the exact curve runs
-along it; at T = 2 the scale Γ = T ln(t/t0) is not yet well above T in 10^5 steps and the slope is
-still below 4/3 (docs/model.md records Metropolis at T = 1 about 7 % below it over 1e4..1e7 steps).
+Compare the slopes (printed above, divided by T / (V_mean − V_min): the law says 4/3), not the
+offsets: the shift t0 = e^4 was measured at T = step = 1 and differs at other temperatures. The law
+is asymptotic (step, T ≪ Γ ≪ Γ_eq), and on one landscape the slope also scatters by tens of percent
+at these times, from one landscape to the next: the valleys that set it are few (try another
+`seed`); the law is for the average. docs/model.md records Metropolis at T = 1 about 7 % below it
+over 1e4..1e7 steps.
 
 ## Astronomically long times: exact and RG
 
@@ -181,13 +186,15 @@ ax.plot(ex_far.tap[1:], ex_far.density[1:], label=f'exact ({t_exact:.2f} s)')
 ax.plot(rg_far.tap[1:], rg_far.density[1:], '--', label=f'rg, {WALKERS} walkers ({t_rg:.2f} s)')
 ax.plot(walkers.tap[1:], walkers.density[1:], '.', label='metropolis')
 ax.axhline(nu_eq(ls, 1.0), color='k', lw=0.5, label='ν_eq(T = 1), Boltzmann')
-ax.set(xscale='log', xlabel='taps', ylabel='density ν [1]', title='T = 1'); ax.legend();
+ax.set(xscale='log', xlabel='taps', ylabel='density ν [1]', title='T = 1'); ax.legend()
+print(f'Gamma_eq ~ 0.81 sqrt(n_sites) = {0.81 * np.sqrt(ls.n_sites):.0f} epsilon')
 """),
     md("""
 The RG is asymptotic, yet it follows the exact curve over 17 decades. The steps of the curves are
-the walkers finding, one after another, the rare deeper valleys of this landscape; the plateaus
-are the long waits between them. Equilibrium (the line, ν_eq at T = 1) is out of reach: it takes
-t ~ exp(Γ_eq / T) steps with Γ_eq ≈ 0.81 step √n_sites (115 for 20 000 sites: some 10^50 steps).
+the walkers finding, one after another, the rare deeper valleys of this landscape; the plateaus are
+the long waits between them. At the end the curves approach ν_eq(T = 1) (the line), Boltzmann's
+equilibrium of this finite landscape, which takes of order exp(Γ_eq / T) steps with
+Γ_eq ≈ 0.81 step √n_sites on average (printed above; one landscape's deepest barrier may be lower).
 
 ## Why curves at different amplitudes cross
 
@@ -384,7 +391,7 @@ for ax, a in zip(axes, amplitudes):
     for name, r in laws.items():
         f = r.fitted.sel(tap_amplitude=a)
         ax.plot(f.tap[f.tap > 0], f[f.tap > 0], label=name)
-    ax.set(xscale='log', xlabel='taps', title=f'Γ = {a}')
+    ax.set(xscale='log', xlabel='taps', title=f'Γ = {a:g}')
 axes[0].set_ylabel('packing fraction ρ'); axes[0].legend(fontsize=8)
 r = laws['knight']
 table = r.value.to_pandas().round(4).astype(str) + ' ± ' + r.stderr.to_pandas().round(4).astype(str)
@@ -404,9 +411,9 @@ tap amplitude as a power law, T = temperature_ref (Γ / Γ_ref)^temperature_expo
 (`temperature_map='power'`), with the density map ρ = rho_loose + (rho_dense − rho_loose) ν fitted too.
 """),
     code("""
-scene = montecarlo.Scene(landscape=landscape.sinai(1_000, step=1.0, seed=1), walkers=1_000, seed=1,
+scene = montecarlo.Scene(landscape=landscape.sinai(100, step=1.0, seed=2), walkers=1_000, seed=1,
                          protocol=montecarlo.Tapping(temperature=1.0, taps=1))
-free = {'temperature_ref': (0.05, 5.0), 'temperature_exponent': (-3.0, 3.0)}
+free = {'temperature_ref': (0.05, 10.0), 'temperature_exponent': (-3.0, 3.0)}
 ranking = fit.compare(knight.density, scene, free=free, sigma=sigma, temperature_map='power')
 ranking[['chi_square', 'n_parameters', 'aic', 'bic', 'delta_aic', 'aic_rank', 'converged']].to_pandas()
 """),
@@ -443,16 +450,19 @@ for i, a in enumerate(knight.tap_amplitude.values):
     d = knight.density.sel(tap_amplitude=a)
     ax.errorbar(d.tap[1:], d[1:], yerr=sigma, fmt='.', color=f'C{i}', ms=2)
     f = model.fitted.sel(tap_amplitude=a)
-    ax.plot(f.tap[1:], f[1:], color=f'C{i}', label=f'Γ = {a}, T = {float(model.model_temperature[i]):.2f}')
+    ax.plot(f.tap[1:], f[1:], color=f'C{i}', label=f'Γ = {a:g}, T = {float(model.model_temperature[i]):.2f}')
 ax.set(xscale='log', xlabel='taps', ylabel='packing fraction ρ', title='the model, all amplitudes at once')
 ax.legend(fontsize=7);
 """),
     md("""
-Knight's law generated these data, and it wins by far. Here every parameter of the model is
-determined, but the model fits much worse: the curves bend towards a plateau (Knight's law
-saturates), which the model reproduces only at a low temperature, where the walkers mostly settle
-into their nearest wells; the map's far end `rho_dense` then comes out above any packing fraction,
-a sign that the affine map is stretched to make up for it.
+Knight's law generated these data, and it wins by far. The model runs on a small landscape here
+(100 sites, which equilibrates within the data's taps at the warmer temperatures, so its curves can
+level off like Knight's; 200 to 1000 sites were tried and fit worse). Every parameter is
+determined: the temperature falls as the amplitude rises (an exponent of about −1.2, T from about
+1.2 at Γ = 1.4 to 0.2 at Γ = 6.8), and the map spans ρ ≈ 0.592 to 0.665. Yet the model misses the
+data by far (χ² ≈ 5700 on 284 degrees of freedom, against 227 for Knight's law with its 24
+parameters): one landscape with one step per tap does not reproduce these curves, and the
+information criteria say so.
 
 ## Your own data: a CSV file
 
@@ -521,10 +531,7 @@ runs a small DEM job, then reads the shipped history (500 spheres, 3 packings, 4
 predicts a held-out amplitude, and compares shear in the DEM with heating in the model.
 """),
     code(SETUP + """
-import numba
 import dem_link
-
-numba.set_num_threads(1)  # below 1000 spheres the kernels run serially anyway
 N_SPHERES = 150 if QUICK else 500
 CYCLES = 2 if QUICK else 10
 """),
@@ -665,7 +672,8 @@ WALKER_COUNTS = [100, 1_000, 10_000] if QUICK else [100, 1_000, 10_000, 100_000]
 
 One scene at a warm (T = 1) and a cold (T = 0.05) temperature. The exact engine gives the reference
 curve; the error of a sampling engine is the largest deviation of its density from it over the
-samples, and falls as 1/√walkers. Each run is timed after a first call that compiles the kernels.
+samples, and falls as 1/√walkers. Each run is timed (best of two) after a first call that compiles
+the kernels; in CI (`MESOCOMPACTION_QUICK`) on one numba thread.
 """),
     code("""
 ls = landscape.sinai(N_SITES, step=1.0, seed=1)
@@ -710,7 +718,7 @@ axes[0].set_ylabel('max |density - exact|'); axes[0].legend(fontsize=8);
 What to look at: at equal walkers `metropolis` and `rejection_free` have the same error (they
 sample the same chain), falling as 1/√walkers; they differ in cost. At T = 1 most proposals are
 accepted and stepping is cheaper; at T = 0.05 almost every proposal is rejected and holding times
-skip them, so rejection-free reaches the same error far faster (the README's table, on the default
+skip them, so rejection-free reaches the same error faster (the README's table, on the default
 scene of 10^4 sites and 10^5 taps, measures about 2x for Metropolis at T = 1 and up to 50x for
 rejection-free at T = 0.005). At the small sizes used in CI the fixed cost of a call weighs on the
 shortest times. The RG costs almost nothing at any t, but its error stops falling with the walkers:
