@@ -14,13 +14,14 @@ slices of steps on 1 and on 2 threads and goes on with the faster
 2 threads, as the kernels alone scale.
 
 The second table times each kernel of a step alone, called directly at 1 and
-2 threads (alternating, best of several): an empty parallel region (the
+2 threads (alternating; the least disturbed call and the mean over the calls):
+an empty parallel region (the
 start-up cost of one prange), the pair forces into the chunk buffers, the
 merge of the buffers (the memory work of the kick region, which merges them
 inside the half kick), a Verlet-list rebuild from cell lists (and its share
 per step, from the number of rebuilds of the run), and the whole step.
 
-Run:  NUMBA_CACHE_DIR=/tmp/numba_dem python benchmarks/dem_throughput.py [--steps 4000] [--readme]
+Run:  NUMBA_CACHE_DIR=/tmp/numba_dem python benchmarks/dem_throughput.py [--steps 4000] [--readme] [--passive]
 Writes the markdown to benchmarks/dem_throughput.md (and with --readme into
 README.md between the dem_throughput markers).
 """
@@ -30,6 +31,8 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -107,11 +110,17 @@ def throughput(st, steps, rounds, maxt):
 
 
 def _best_time(f, reps):
+    """(least, mean) seconds of ``reps`` calls of ``f`` after one warm-up call:
+    the least is the undisturbed cost, the mean includes the waits for threads
+    the system took away."""
     f()
-    t = time.perf_counter()
+    least = np.inf
+    t0 = time.perf_counter()
     for _ in range(reps):
+        t = time.perf_counter()
         f()
-    return (time.perf_counter() - t) / reps
+        least = min(least, time.perf_counter() - t)
+    return least, (time.perf_counter() - t0) / reps
 
 
 def kernel_times(p, steps, rounds, maxt):
@@ -145,7 +154,7 @@ def kernel_times(p, steps, rounds, maxt):
     kernels = [("empty parallel region", lambda: _empty_region(x), 300, 1),
                ("pair forces", pair, 100, 1), ("force merge", merge, 100, 1),
                ("list rebuild (per call)", build, 10, 1),
-               ("whole step (run_steps, 200 steps a call)", step, 1, 200)]
+               ("whole step (run_steps, 200 steps a call)", step, 2, 200)]
     res = {}
     loads = []
     for _ in range(rounds):
@@ -153,10 +162,22 @@ def kernel_times(p, steps, rounds, maxt):
             numba.set_num_threads(th)
             loads.append(_load())
             for name, f, reps, per in kernels:
-                t = _best_time(f, reps) / per
-                res[(name, th)] = min(res.get((name, th), np.inf), t)
+                least, mean = _best_time(f, reps)
+                for kind, t in (("least", least / per), ("mean", mean / per)):
+                    res[(name, th, kind)] = min(res.get((name, th, kind), np.inf), t)
     sim.fbuf[:] = 0.0
     return res, [k[0] for k in kernels], rebuilds_per_step, (min(loads), max(loads))
+
+
+def _row_lines(rows):
+    base = {}
+    out = []
+    for phi, th, r in rows:
+        b = base.setdefault(phi.split()[0], r["pps"])
+        out.append(f"| {phi} | {th} | {100 * r['share']:.0f} % | {r['pps']:.3g} | "
+                   f"{r['pps'] / b:.2f} | {r['pairs']:.2f} | {r['z']:.2f} | {r['rebuilds']} | "
+                   f"{r['load']:.2f} |")
+    return out
 
 
 def main():
@@ -165,43 +186,58 @@ def main():
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--readme", action="store_true", help="also write the table into README.md")
+    ap.add_argument("--passive", action="store_true",
+                    help="also run the whole-run table with OMP_WAIT_POLICY=passive (a subprocess)")
+    ap.add_argument("--rows-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     st = states(args.n_spheres)
     maxt = min(2, numba.config.NUMBA_NUM_THREADS)
     load0 = _load()
     rows = throughput(st, args.steps, args.rounds, maxt)
+    if args.rows_only:
+        for line in _row_lines(rows):
+            print(line)
+        return
     lines = [f"DEM throughput, N = {args.n_spheres}, default step "
              f"({dem_link.Material().default_time_step():.3g} s), {args.steps} steps, "
              f"numba {numba.__version__} ({numba.threading_layer()} threads, OMP_WAIT_POLICY="
              f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}), "
              f"{numba.config.NUMBA_NUM_THREADS} cores visible, 1 and {maxt} threads alternating, "
              f"best of {args.rounds} rounds; 1-min load average {load0:.2f} at the start "
-             f"(2 cores shared with other work: with a load above 1 the 2-thread figures "
-             f"collapse)", "",
+             f"(2 cores shared with other work: at a load above 2 a parallel region waits "
+             f"for a thread the system took away, and the forced-parallel figures collapse)", "",
              "| phi | threads | steps on 2 threads | particle-steps/s | speed-up | list pairs/particle "
              "| contacts/particle | rebuilds | load |",
              "|---|---|---|---|---|---|---|---|---|"]
-    base = {}
-    for phi, th, r in rows:
-        b = base.setdefault(phi.split()[0], r["pps"])
-        lines.append(f"| {phi} | {th} | {100 * r['share']:.0f} % | {r['pps']:.3g} | {r['pps'] / b:.2f} | "
-                     f"{r['pairs']:.2f} | {r['z']:.2f} | {r['rebuilds']} | {r['load']:.2f} |")
+    lines += _row_lines(rows)
+    if args.passive:
+        env = dict(os.environ, OMP_WAIT_POLICY="passive")
+        cmd = [sys.executable, __file__, "--rows-only", "--n-spheres", str(args.n_spheres),
+               "--steps", str(args.steps), "--rounds", str(args.rounds)]
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+        lines += ["", "The same with OMP_WAIT_POLICY=passive (waiting threads sleep instead of "
+                  "spinning; set before the process starts):", "", lines[2], lines[3]]
+        lines += [ln for ln in out.splitlines() if ln.startswith("| ")]
     lines += ["", "Where the time goes: each kernel alone, microseconds per call "
               "(per step for the whole step), 1 and 2 threads alternating, best of "
-              f"{args.rounds} rounds; a rebuild's share per step is its time x the rebuilds "
-              "per step of the run.", "",
-              "| phi | kernel | 1 thread | 2 threads | speed-up | load |",
-              "|---|---|---|---|---|---|"]
+              f"{args.rounds} rounds; \"least\" is the least disturbed call, \"mean\" the mean "
+              "over the calls (with the waits for threads the system took away); a rebuild's "
+              "share per step is its time x the rebuilds per step of the run.", "",
+              "| phi | kernel | least, 1 thread | least, 2 threads | speed-up | mean, 1 thread "
+              "| mean, 2 threads | speed-up | load |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for phi, p in st.items():
         res, names, rps, (lo, hi) = kernel_times(p, args.steps, args.rounds, maxt)
-        for name in names:
-            a, b = res[(name, 1)], res[(name, maxt)]
-            lines.append(f"| {phi} | {name} | {1e6 * a:.1f} | {1e6 * b:.1f} | {a / b:.2f} | "
-                         f"{lo:.2f}-{hi:.2f} |")
-        name = "list rebuild (per call)"
-        a, b = res[(name, 1)] * rps, res[(name, maxt)] * rps
-        lines.append(f"| {phi} | list rebuild (per step, {rps:.4f} a step) | {1e6 * a:.1f} | "
-                     f"{1e6 * b:.1f} | {a / b if b else 1:.2f} | {lo:.2f}-{hi:.2f} |")
+        rows_k = [(name, 1.0) for name in names]
+        rows_k.insert(4, ("list rebuild (per call)", rps))
+        for name, scale in rows_k:
+            cells = []
+            for kind in ("least", "mean"):
+                a = res[(name, 1, kind)] * scale
+                b = res[(name, maxt, kind)] * scale
+                cells += [f"{1e6 * a:.1f}", f"{1e6 * b:.1f}", f"{a / b if b else 1:.2f}"]
+            label = name if scale == 1.0 else f"list rebuild (per step, {rps:.4f} a step)"
+            lines.append(f"| {phi} | {label} | " + " | ".join(cells) + f" | {lo:.2f}-{hi:.2f} |")
     lines.append("")
     lines.append(f"1-min load average {_load():.2f} at the end.")
     table = "\n".join(lines)
