@@ -233,6 +233,7 @@ and down in amplitude to show the irreversible and reversible branches of Nowak 
 and shows the memory effect after a sudden change of amplitude (Josserand et al. 2000).
 """),
     code(SETUP + """
+import shutil
 from pathlib import Path
 
 WALKERS = 300 if QUICK else 2_000
@@ -243,7 +244,8 @@ TEMPERATURES = np.round(np.geomspace(0.2, 5.0, 12), 3)
 ## A scan with a store
 
 `montecarlo.scan(scene, temperature=[...], store=path)` runs every point and saves each one as
-it finishes (here in the notebook's working directory). Each point's seed derives from the
+it finishes (here in the notebook's working directory: the file `scan_store.nc` and the folder
+`scan_store.nc.parts/`, one file per finished point). Each point's seed derives from the
 scene's seed and the point's values, so the result does not depend on the order or the
 number of worker processes. Running the same call again loads the finished points instead
 of computing them: after an interruption only the missing points run.
@@ -253,6 +255,8 @@ ls = landscape.sinai(200, step=1.0, seed=2)
 scene = montecarlo.Scene(landscape=ls, walkers=WALKERS, seed=11, samples=20,
                          protocol=montecarlo.Tapping(temperature=1.0, taps=TAPS))
 store = Path('scan_store.nc')
+for old in (store, Path('scan_store.nc.parts')):   # start afresh: a store left by an earlier run would load
+    shutil.rmtree(old) if old.is_dir() else old.unlink(missing_ok=True)
 t0 = time.perf_counter()
 first = montecarlo.scan(scene, temperature=TEMPERATURES, store=store, workers=1, progress=False)
 t_first = time.perf_counter() - t0
@@ -345,7 +349,8 @@ ax.plot(ref.tap[1:], ref.density[1:], 'k', lw=1, label='T = 1 throughout')
 ax.axvline(TAPS, color='k', lw=0.5)
 ax.set(xscale='log', xlabel='taps', ylabel='density ν [1]'); ax.legend(fontsize=8)
 ax2.axhline(0, color='k', lw=0.5)
-ax2.set(xscale='symlog', xlabel='taps since the jump', ylabel='ν − ν at the jump', title='the response');
+ax2.set(xscale='symlog', xlim=(0, TAPS), xlabel='taps since the jump', ylabel='ν − ν at the jump',
+        title='the response');
 """),
 ]
 
@@ -637,7 +642,7 @@ shear = dem_link.shear_comparison(cal, ref)
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.5))
 ax1.plot(shear.eps_d, shear.dem_phi_J, 'o-'); ax1.set(xlabel='deviatoric strain ε', ylabel='φ_J', title='DEM: shear')
 ax2.plot(shear.taps_since_jump, shear.model_phi_J, '.-')
-ax2.set(xscale='symlog', xlabel='taps since the jump', ylabel='φ_J (model)', title='model: T doubled')
+ax2.set(xscale='symlog', xlim=(0, None), xlabel='taps since the jump', ylabel='φ_J (model)', title='model: T doubled')
 {k: float(shear[k]) for k in ('dem_drop_sign', 'model_drop_sign', 'dem_half_strain', 'model_half_taps')}
 """),
     md("""
