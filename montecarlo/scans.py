@@ -44,6 +44,7 @@ from _mesocompaction.progress import progress_bar
 from _mesocompaction.seeding import point_seed
 
 from .engines import ENGINE_CHOICES, plan, run
+from .results import VARIABLE_ATTRS
 
 __all__ = ["scan", "SCAN_FIELDS", "ScanField"]
 
@@ -81,6 +82,7 @@ class ScanField(NamedTuple):
 #: ``part`` says where it lives; a scene can vary those its protocol or recipe has.
 SCAN_FIELDS = {
     "walkers": ScanField("scene", check_integer, {"units": "1", "long_name": "number of walkers"}),
+    "realizations": ScanField("scene", check_integer, {"units": "1", "long_name": "landscape realizations"}),
     "temperature": ScanField("protocol", check_real, {"units": "epsilon", "long_name": "temperature (tap amplitude)"}),
     "temperature_before": ScanField("protocol", check_real,
                                     {"units": "epsilon", "long_name": "temperature before the jump"}),
@@ -406,7 +408,8 @@ def _scan_fields(scene) -> list:
     protocol = scene.protocol.to_dict()
     recipe = (inspect.signature(GENERATORS[scene.landscape.generator]).parameters
               if isinstance(scene.landscape, Recipe) else {})
-    has = {"scene": lambda name: True, "protocol": protocol.__contains__, "landscape": recipe.__contains__}
+    has = {"scene": lambda name: name != "realizations" or isinstance(scene.landscape, Recipe),
+           "protocol": protocol.__contains__, "landscape": recipe.__contains__}
     return [name for name, field in SCAN_FIELDS.items() if has[field.part](name)]
 
 
@@ -497,9 +500,11 @@ def scan(scene, *, engine: str = "metropolis", client=None, workers: int | None 
         or a parameter of the scene's landscape recipe (n_sites, step, drift of
         sinai; depth of traps; correlation_length, amplitude of gaussian_field),
         which needs a ``landscape.Recipe``. A name the scene lacks is refused
-        (ValueError) listing those it has. Samples and realizations are not
-        scanned (every point must share the taps and realizations), nor are
-        list and string fields. Dimensions appear in the order given. Each value
+        (ValueError) listing those it has. Realizations can be scanned with a
+        ``landscape.Recipe``: the result then keeps the quenched averages and
+        their standard errors (NaN for one realization), not the per-realization
+        variables. Samples are not scanned (every point must share the taps), nor
+        are list and string fields. Dimensions appear in the order given. Each value
         is first converted to its field's type (``SCAN_FIELDS[name].canonical``):
         temperatures and recipe parameters but n_sites to float (1, 1.0 and
         ``np.float64(1.0)`` are the same point, with the same seed, store entry
@@ -590,8 +595,21 @@ def _check_shared_coords(points: list, datasets: list):
                                  f"(starting {head[0]} vs {head[1]}); the points of a scan must share them")
 
 
+def _quenched_only(ds: xr.Dataset) -> xr.Dataset:
+    """A point of a scan over realizations: its quenched averages and their standard errors
+    (NaN for one realization), without the per-realization variables, whose lengths differ."""
+    out = ds.drop_dims("realization")
+    for name in ("energy", "density"):
+        if f"{name}_quenched" in out and f"{name}_quenched_sem" not in out:
+            out[f"{name}_quenched_sem"] = xr.full_like(out[f"{name}_quenched"], np.nan).assign_attrs(
+                VARIABLE_ATTRS[f"{name}_quenched_sem"])
+    return out
+
+
 def _combine(scene, names, values, datasets) -> xr.Dataset:
     combos = list(itertools.product(*values))
+    if "realizations" in names:
+        datasets = [_quenched_only(ds) for ds in datasets]
     _check_shared_coords([dict(zip(names, combo)) for combo in combos], datasets)
     grid = np.empty(len(datasets), dtype=object)
     for i, (combo, ds) in enumerate(zip(combos, datasets)):

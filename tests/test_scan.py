@@ -318,3 +318,18 @@ def test_progress_bars_are_text_without_ipywidgets_and_silent_when_off(monkeypat
         bar.update(10)
     scan(SCENE, workers=1, progress=False, temperature=[0.5, 1.0])
     assert capsys.readouterr() == ("", "")
+
+
+def test_a_scan_over_realizations_keeps_the_quenched_averages():
+    recipe = landscape.Recipe(generator="sinai", params={"n_sites": 200})
+    scene = Scene(landscape=recipe, walkers=100, seed=4, samples=[0, 10, 100],
+                  protocol=Tapping(temperature=1.0, taps=100))
+    ds = montecarlo.scan(scene, engine="exact", workers=1, realizations=[1, 3])
+    assert ds.density_quenched.dims == ("realizations", "tap") and "realization" not in ds.dims
+    assert np.isnan(ds.density_quenched_sem.sel(realizations=1)).all()
+    # each point is the run of its own scene: its quenched mean is that run's
+    for r in (1, 3):
+        alone = montecarlo.run(montecarlo.scans._point_scene(scene, {"realizations": r}), engine="exact")
+        np.testing.assert_array_equal(ds.density_quenched.sel(realizations=r), alone.density_quenched)
+    with pytest.raises(ValueError, match="scan field must be one of"):  # a fixed landscape has one
+        montecarlo.scan(scene.replace(landscape=landscape.sinai(200, seed=1)), workers=1, realizations=[1, 2])
