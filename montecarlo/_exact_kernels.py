@@ -56,7 +56,8 @@ def step_distribution(p, left, right, periodic, steps, out):
     for _ in range(steps):
         _step_once(src, dst, left, right, periodic)
         src, dst = dst, src
-    out[:] = src
+    for x in range(out.size):  # a loop, not out[:] = src: no shape-error path to compile
+        out[x] = src[x]
 
 
 @njit(cache=True)
@@ -97,7 +98,8 @@ def quenched_taps(p, left, right, periodic, steps_per_tap, via_left, via_right, 
         if end >= 0:
             dst[end] += run
         src, dst = dst, src
-    out[:] = src
+    for x in range(out.size):  # a loop, not out[:] = src: no shape-error path to compile
+        out[x] = src[x]
 
 
 @njit(cache=True)

@@ -22,7 +22,7 @@ def thresholds(energy, temperature, periodic, thresh):
             thresh[2 * x + d] = np.uint64(np.ceil(a * 2.0**53))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites):
     """One Metropolis step of a walker at site x (unsigned), branch-free on acceptance.
 
@@ -63,6 +63,78 @@ def _walker(i, b, first, positions, winding, state, thresh, periodic, taps, reco
     state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
 
 
+@njit(cache=True)
+def _group(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
+           energy, scale, mean_acc, m2_acc, positions_out):
+    """Walkers i .. i + 3 through every segment, interleaved (see ``advance``)."""
+    n_sites = np.uint64(energy.size)
+    xa, wa = np.uint64(positions[i]), winding[i]
+    xb, wb = np.uint64(positions[i + 1]), winding[i + 1]
+    xc, wc = np.uint64(positions[i + 2]), winding[i + 2]
+    xd, wd = np.uint64(positions[i + 3]), winding[i + 3]
+    a0, a1, a2, a3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+    b0, b1, b2, b3 = state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3]
+    c0, c1, c2, c3 = state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3]
+    d0, d1, d2, d3 = state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3]
+    for k in range(taps.size):
+        runs, steps = (taps[k], steps_per_tap) if quench else (1, taps[k] * steps_per_tap)
+        for _ in range(runs):
+            if periodic:
+                for _ in range(steps):
+                    xa, wa, a0, a1, a2, a3 = _step(xa, wa, a0, a1, a2, a3, thresh, True, n_sites)
+                    xb, wb, b0, b1, b2, b3 = _step(xb, wb, b0, b1, b2, b3, thresh, True, n_sites)
+                    xc, wc, c0, c1, c2, c3 = _step(xc, wc, c0, c1, c2, c3, thresh, True, n_sites)
+                    xd, wd, d0, d1, d2, d3 = _step(xd, wd, d0, d1, d2, d3, thresh, True, n_sites)
+            else:
+                for _ in range(steps):
+                    xa, wa, a0, a1, a2, a3 = _step(xa, wa, a0, a1, a2, a3, thresh, False, n_sites)
+                    xb, wb, b0, b1, b2, b3 = _step(xb, wb, b0, b1, b2, b3, thresh, False, n_sites)
+                    xc, wc, c0, c1, c2, c3 = _step(xc, wc, c0, c1, c2, c3, thresh, False, n_sites)
+                    xd, wd, d0, d1, d2, d3 = _step(xd, wd, d0, d1, d2, d3, thresh, False, n_sites)
+            if quench:
+                xa, wa, a0, a1, a2, a3 = quench_walker(xa, wa, a0, a1, a2, a3, energy, periodic)
+                xb, wb, b0, b1, b2, b3 = quench_walker(xb, wb, b0, b1, b2, b3, energy, periodic)
+                xc, wc, c0, c1, c2, c3 = quench_walker(xc, wc, c0, c1, c2, c3, energy, periodic)
+                xd, wd, d0, d1, d2, d3 = quench_walker(xd, wd, d0, d1, d2, d3, energy, periodic)
+        j = record[k]
+        if j >= 0:
+            n = i - first + 1
+            record_sample(xa, wa, b, j, n, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i)
+            record_sample(xb, wb, b, j, n + 1, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 1)
+            record_sample(xc, wc, b, j, n + 2, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 2)
+            record_sample(xd, wd, b, j, n + 3, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 3)
+    positions[i], winding[i] = np.int64(xa), wa
+    positions[i + 1], winding[i + 1] = np.int64(xb), wb
+    positions[i + 2], winding[i + 2] = np.int64(xc), wc
+    positions[i + 3], winding[i + 3] = np.int64(xd), wd
+    state[i, 0], state[i, 1], state[i, 2], state[i, 3] = a0, a1, a2, a3
+    state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3] = b0, b1, b2, b3
+    state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3] = c0, c1, c2, c3
+    state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
+
+
+#: Walkers advanced together in one inner iteration (``_group``): 4 and 8 measured equal
+#: within noise (``benchmarks/throughput.py``, the interleaved probes); 4 compiles smaller.
+WIDTH = 4
+
+
+@njit(cache=True)
+def _block(b, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, scale,
+           mean_acc, m2_acc, positions_out):
+    """The walkers of block b: four at a time, the last block's remainder one at a time."""
+    first = b * BLOCK
+    stop = min(first + BLOCK, positions.shape[0])
+    i = first
+    while i + WIDTH <= stop:
+        _group(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
+               energy, scale, mean_acc, m2_acc, positions_out)
+        i += WIDTH
+    while i < stop:
+        _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
+                energy, scale, mean_acc, m2_acc, positions_out)
+        i += 1
+
+
 @njit(cache=True, parallel=True)
 def advance(
     positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, scale,
@@ -80,48 +152,17 @@ def advance(
     must start a block (callers chunk walkers in multiples of ``BLOCK``).
     ``winding`` counts each periodic walker's net turns around the ring.
 
-    Without quench, walkers go four at a time: their steps are independent, so
-    interleaving them hides the latency of each walker's load-compare-move chain
-    (about 2x faster than one at a time). Each walker's stream and decisions are
-    unchanged.
+    Walkers go ``WIDTH`` (4) at a time, with or without quench: their steps are
+    independent, so interleaving them hides the latency of each walker's
+    load-compare-move chain; with quench each tap's steps are interleaved and the four
+    descents follow one after the other. The step loop is compiled once for a ring and
+    once for walls (``periodic`` a constant in each), which lets the reflecting loop
+    drop the fold's test. Each walker's stream and decisions are
+    unchanged. The parallel loop only calls ``_block`` (a small parallel region
+    compiles fast).
     """
-    n_walkers = positions.shape[0]
-    n_sites = np.uint64(energy.size)
-    n_blocks = (n_walkers + BLOCK - 1) // BLOCK
+    n_blocks = (positions.shape[0] + BLOCK - 1) // BLOCK
     for b in prange(n_blocks):
-        first = b * BLOCK
-        stop = min(first + BLOCK, n_walkers)
-        i = first
-        while not quench and i + 4 <= stop:
-            xa, xb, xc, xd = (np.uint64(positions[i]), np.uint64(positions[i + 1]),
-                              np.uint64(positions[i + 2]), np.uint64(positions[i + 3]))
-            wa, wb, wc, wd = winding[i], winding[i + 1], winding[i + 2], winding[i + 3]
-            a0, a1, a2, a3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-            b0, b1, b2, b3 = state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3]
-            c0, c1, c2, c3 = state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3]
-            d0, d1, d2, d3 = state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3]
-            for k in range(taps.size):
-                for _ in range(taps[k] * steps_per_tap):
-                    xa, wa, a0, a1, a2, a3 = _step(xa, wa, a0, a1, a2, a3, thresh, periodic, n_sites)
-                    xb, wb, b0, b1, b2, b3 = _step(xb, wb, b0, b1, b2, b3, thresh, periodic, n_sites)
-                    xc, wc, c0, c1, c2, c3 = _step(xc, wc, c0, c1, c2, c3, thresh, periodic, n_sites)
-                    xd, wd, d0, d1, d2, d3 = _step(xd, wd, d0, d1, d2, d3, thresh, periodic, n_sites)
-                j = record[k]
-                if j >= 0:
-                    n = i - first + 1
-                    record_sample(xa, wa, b, j, n, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i)
-                    record_sample(xb, wb, b, j, n + 1, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 1)
-                    record_sample(xc, wc, b, j, n + 2, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 2)
-                    record_sample(xd, wd, b, j, n + 3, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 3)
-            positions[i], positions[i + 1] = np.int64(xa), np.int64(xb)
-            positions[i + 2], positions[i + 3] = np.int64(xc), np.int64(xd)
-            winding[i], winding[i + 1], winding[i + 2], winding[i + 3] = wa, wb, wc, wd
-            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = a0, a1, a2, a3
-            state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3] = b0, b1, b2, b3
-            state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3] = c0, c1, c2, c3
-            state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
-            i += 4
-        while i < stop:  # quench, or the last block's remainder: one walker at a time
-            _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record,
-                               steps_per_tap, quench, energy, scale, mean_acc, m2_acc, positions_out)
-            i += 1
+        # b as int64: the prange index is unsigned, and _block would compile twice
+        _block(np.int64(b), positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy,
+               scale, mean_acc, m2_acc, positions_out)

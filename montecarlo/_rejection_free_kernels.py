@@ -24,7 +24,7 @@ def tables(energy, temperature, periodic, log_stay, right_thresh):
         right_thresh[x] = np.uint64(np.ceil(a_right / total * 2.0**53)) if total > 0.0 else 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, right_thresh, periodic, n_sites):
     """Run one walker through ``steps`` steps of the chain by holding times (see below)."""
     left = np.float64(steps)  # steps still to run
@@ -50,6 +50,33 @@ def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, right_thresh, periodic, n_
         w = -1.0
 
 
+@njit(cache=True)
+def _block(b, positions, winding, state, wait, log_stay, right_thresh, periodic, taps, record, steps_per_tap,
+           quench, energy, scale, mean_acc, m2_acc, positions_out):
+    """The walkers of block b, one after the other."""
+    n_sites = np.uint64(energy.size)
+    first = b * BLOCK
+    for i in range(first, min(first + BLOCK, positions.shape[0])):
+        x, wind, w = np.uint64(positions[i]), winding[i], wait[i]
+        s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+        for k in range(taps.size):
+            if quench:
+                for _ in range(taps[k]):
+                    x, wind, w, s0, s1, s2, s3 = _run(
+                        x, wind, w, s0, s1, s2, s3, steps_per_tap, log_stay, right_thresh, periodic, n_sites)
+                    x, wind, s0, s1, s2, s3 = quench_walker(x, wind, s0, s1, s2, s3, energy, periodic)
+                    w = -1.0
+            else:
+                x, wind, w, s0, s1, s2, s3 = _run(
+                    x, wind, w, s0, s1, s2, s3, taps[k] * steps_per_tap, log_stay, right_thresh, periodic, n_sites)
+            j = record[k]
+            if j >= 0:
+                record_sample(x, wind, b, j, i - first + 1, energy, n_sites, scale, mean_acc, m2_acc,
+                              positions_out, i)
+        positions[i], winding[i], wait[i] = np.int64(x), wind, w
+        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
+
+
 @njit(cache=True, parallel=True)
 def advance(
     positions, winding, state, wait, log_stay, right_thresh, periodic, taps, record, steps_per_tap, quench,
@@ -66,29 +93,14 @@ def advance(
     stage boundary and after a quench, where the memoryless law makes a redraw
     exact). The move then goes right iff ``u' < p_right / (p_left + p_right)``.
     Recording and quench are as in ``_metropolis_kernels.advance``.
+
+    Walkers go one at a time: interleaving four (each taking its next event in turn)
+    measured 0.6x of this (``benchmarks/throughput.py``; the out-of-line ``log`` call
+    and the per-walker branches leave nothing to overlap). The parallel loop only
+    calls ``_block`` (a small parallel region compiles fast).
     """
-    n_walkers = positions.shape[0]
-    n_sites = np.uint64(energy.size)
-    n_blocks = (n_walkers + BLOCK - 1) // BLOCK
+    n_blocks = (positions.shape[0] + BLOCK - 1) // BLOCK
     for b in prange(n_blocks):
-        first = b * BLOCK
-        for i in range(first, min(first + BLOCK, n_walkers)):
-            x, wind, w = np.uint64(positions[i]), winding[i], wait[i]
-            s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-            for k in range(taps.size):
-                if quench:
-                    for _ in range(taps[k]):
-                        x, wind, w, s0, s1, s2, s3 = _run(
-                            x, wind, w, s0, s1, s2, s3, steps_per_tap, log_stay, right_thresh, periodic, n_sites)
-                        x, wind, s0, s1, s2, s3 = quench_walker(x, wind, s0, s1, s2, s3, energy, periodic)
-                        w = -1.0
-                else:
-                    x, wind, w, s0, s1, s2, s3 = _run(
-                        x, wind, w, s0, s1, s2, s3, taps[k] * steps_per_tap, log_stay, right_thresh, periodic,
-                        n_sites)
-                j = record[k]
-                if j >= 0:
-                    record_sample(x, wind, b, j, i - first + 1, energy, n_sites, scale, mean_acc, m2_acc,
-                            positions_out, i)
-            positions[i], winding[i], wait[i] = np.int64(x), wind, w
-            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
+        # b as int64: the prange index is unsigned, and _block would compile twice
+        _block(np.int64(b), positions, winding, state, wait, log_stay, right_thresh, periodic, taps, record,
+               steps_per_tap, quench, energy, scale, mean_acc, m2_acc, positions_out)

@@ -1,5 +1,10 @@
 """Kernel pieces both sampling engines share (numba, private): accumulation blocks,
-recording a sample, the ring's fold and the quench of walkers."""
+recording a sample, the ring's fold and the quench of walkers.
+
+``quench_walker`` and ``record_sample`` are plain njit functions, not numba-inlined:
+LLVM still inlines them into the kernels (measured: same speed), and numba does not
+type and lower a copy of each at every call site (the interleaved kernels call them
+four times each): about a third of the Metropolis engine's compile time."""
 
 import numpy as np
 from numba import njit
@@ -22,14 +27,14 @@ def fold(x, wind, n_sites):
     return n_sites - _ONE, wind - 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def quench_walker(x, wind, s0, s1, s2, s3, energy, periodic):
     """``_chain.descend`` for a walker held as an unsigned site (the samplers' form)."""
     xi, wind, s0, s1, s2, s3 = descend(np.int64(x), wind, s0, s1, s2, s3, energy, periodic)
     return np.uint64(xi), wind, s0, s1, s2, s3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def record_sample(x, wind, b, j, count, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i):
     """Welford update of block b, sample j with the walker's energy; its unwrapped
     position ``x + wind * n_sites`` when positions are kept."""

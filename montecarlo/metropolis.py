@@ -2,8 +2,9 @@
 
 Every walker draws one 64-bit number per step: its bit 0 is the proposed direction,
 its top 53 bits decide acceptance against a table built once per temperature stage
-(``_metropolis_kernels.thresholds``). Walkers advance four at a time, so the latency
-of each walker's load-compare-move chain overlaps with the others'.
+(``_metropolis_kernels.thresholds``). Walkers advance four at a time (with or without
+quench), so the latency of each walker's load-compare-move chain overlaps with the
+others'.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ __all__ = ["Metropolis", "WALKER_STEPS_PER_SECOND", "QUENCH_STEPS"]
 #: Measured throughput on 2 threads of a 2-core machine (``benchmarks/throughput.py``:
 #: 4.4e8 to 5.0e8 walker-steps/s on a Sinai landscape of 2^20 sites, 1e4 walkers).
 WALKER_STEPS_PER_SECOND = 4.5e8
-#: The cost of one walker's quench, in walker-steps at that rate (quenched walkers also
-#: go one at a time, not four): measured 1e5 walkers x 300 quenched taps of one step on
-#: 2^16 sites in 0.25 s, about 4 walker-steps per quenched tap in all.
+#: The cost of one walker's quench, in walker-steps at that rate: measured (when quenched
+#: walkers went one at a time) 1e5 walkers x 300 quenched taps of one step on 2^16 sites
+#: in 0.25 s, about 4 walker-steps per quenched tap in all; interleaved, the quench path
+#: is now about 2x faster (kept as an upper estimate).
 QUENCH_STEPS = 3
 
 
