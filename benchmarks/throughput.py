@@ -2,10 +2,16 @@
 between the two samplers, and the engines without walkers (exact, rg).
 
 Scene: 1e4 walkers on a Sinai landscape of 2**20 sites (reflecting), T = 1,
-20000 steps (numpy: 1000), uniform start. The engine is timed through ``montecarlo.run``
-(table building, seeding and result included) on 1 and 2 numba threads, and
-rejection_free on 2 (at T = 1 most proposals are accepted, its worst case); two
-numpy versions of the same chain are timed in the same rounds:
+20000 steps (numpy: 1000), uniform start. The engines are timed through ``montecarlo.run``
+(table building, seeding and result included) on 1 and 2 numba threads
+(rejection_free at T = 1, where most proposals are accepted: its worst case). In the
+same rounds:
+
+- "probe": a bare numba kernel with the engine's own draw (one xoshiro256** draw per
+  walker-step) and acceptance table, no observables, no chunking; timed on the kernel
+  alone. Width 1 is the scalar kernel (one walker at a time); widths 4 and 8 advance
+  that many walkers per inner iteration, so their independent dependency chains
+  overlap: the limit the interleaved engine is measured against;
 
 - "numpy, direct": what a user writes first: per step, draw directions and
   uniforms, look up both energies, compute exp(-dV/T), accept;
@@ -23,10 +29,13 @@ Engines without walkers: "exact" (site distribution of the 2^20 sites, one
 sample at 2e4 steps and one at 1e12: the cost does not depend on steps) and
 "rg" (2^20 sites, 1e4 walkers, 50 samples out to 1e18 taps).
 
-Compile time is measured in fresh processes, cold (empty NUMBA_CACHE_DIR) and
-from cache, for the first call of each engine.
+Compile time: for each engine a fresh process with an empty NUMBA_CACHE_DIR times
+its first ``montecarlo.run`` of a tiny scene (cold), then a second fresh process with
+the cache the first wrote (cached). Each process first builds a small xarray Dataset,
+so xarray's own lazy imports are not counted as the engine's. ``--compile-only``
+prints only this table.
 
-Run:  python benchmarks/throughput.py [--rounds 5] [--readme]
+Run:  python benchmarks/throughput.py [--rounds 5] [--readme] [--compile-only]
 """
 
 from __future__ import annotations
@@ -41,12 +50,68 @@ import time
 
 import numba
 from _readme import report
+from numba import njit, prange
 import numpy as np
 
 import landscape
 import montecarlo
 
+from montecarlo._metropolis_kernels import thresholds
+from montecarlo._random import next_draw, seed_walkers
+
 N_SITES, WALKERS, STEPS, TEMPERATURE = 2**20, 10_000, 20_000, 1.0
+PROBE_WIDTHS = (1, 4, 8)
+
+_PROBE = """
+def probe(positions, state, thresh, steps):
+    for g in prange(positions.shape[0] // {w}):
+        i = g * {w}
+{load}
+        for _ in range(steps):
+{step}
+{store}
+"""
+
+
+def make_probe(width):
+    """The probe kernel advancing ``width`` walkers per inner iteration (generated: one
+    set of named locals per walker, as a hand-written interleaved kernel has them)."""
+    ind = " " * 8
+    load = "\n".join(f"{ind}x{j} = np.uint64(positions[i + {j}])\n"
+                     f"{ind}a{j}, b{j}, c{j}, d{j} = state[i + {j}, 0], state[i + {j}, 1], state[i + {j}, 2], "
+                     f"state[i + {j}, 3]" for j in range(width))
+    step = "\n".join(f"{ind}    r{j}, a{j}, b{j}, c{j}, d{j} = next_draw(a{j}, b{j}, c{j}, d{j})\n"
+                     f"{ind}    e{j} = r{j} & ONE\n"
+                     f"{ind}    k{j} = ((r{j} >> S11) - thresh[TWO * x{j} + e{j}]) >> S63\n"
+                     f"{ind}    x{j} += k{j} * (TWO * e{j}) - k{j}" for j in range(width))
+    store = "\n".join(f"{ind}positions[i + {j}] = np.int64(x{j})\n"
+                      f"{ind}state[i + {j}, 0], state[i + {j}, 1], state[i + {j}, 2], state[i + {j}, 3] = "
+                      f"a{j}, b{j}, c{j}, d{j}" for j in range(width))
+    namespace = {"np": np, "prange": prange, "next_draw": next_draw, "ONE": np.uint64(1), "TWO": np.uint64(2),
+                 "S11": np.uint64(11), "S63": np.uint64(63)}
+    exec(_PROBE.format(w=width, load=load, step=step, store=store), namespace)
+    return njit(parallel=True)(namespace["probe"])
+
+
+class Probe:
+    """A probe of one width on the benchmark's landscape (reflecting, T = TEMPERATURE)."""
+
+    def __init__(self, energy, width):
+        self.thresh = np.empty(2 * energy.size, dtype=np.uint64)
+        thresholds(energy, TEMPERATURE, False, self.thresh)
+        self.kernel = make_probe(width)
+        self.start = np.random.default_rng(1).integers(0, energy.size, WALKERS)
+        self.state = np.empty((WALKERS, 4), dtype=np.uint64)
+        seed_walkers(np.array([1, 2], dtype=np.uint64), 0, self.state)
+        self.kernel(self.start[:width].copy(), self.state[:width].copy(), self.thresh, 1)  # compile
+
+    def __call__(self, threads, steps=STEPS):
+        numba.set_num_threads(threads)
+        positions, state = self.start.copy(), self.state.copy()
+        t = time.perf_counter()
+        self.kernel(positions, state, self.thresh, steps)
+        return time.perf_counter() - t
+
 CROSSOVER_STEPS = 40_000
 
 
@@ -82,32 +147,50 @@ def engine(scene, threads, name="metropolis"):
 
 
 COMPILE_SNIPPET = """
-import time
+import sys, time
 t0 = time.perf_counter()
+import numpy as np, xarray
 import landscape, montecarlo
-times = [time.perf_counter() - t0]
+t_import = time.perf_counter() - t0
+xarray.Dataset({"a": ("x", np.zeros(2))}, coords={"x": [0, 1]})  # xarray's lazy imports, not the engine's
 scene = montecarlo.Scene(landscape=landscape.sinai(100, seed=1), walkers=10,
                          protocol=montecarlo.Tapping(temperature=1.0, taps=100), seed=1)
-for engine in ENGINES:
-    t0 = time.perf_counter()
-    montecarlo.run(scene, engine=engine)
-    times.append(time.perf_counter() - t0)
-print(*times)
+t0 = time.perf_counter()
+montecarlo.run(scene, engine=sys.argv[1], progress=False)
+print(t_import, time.perf_counter() - t0)
 """
 COMPILED = ("metropolis", "rejection_free", "exact", "rg")
 
 
 def compile_times():
-    """[import, first run of each engine] in a cold process, then in one from cache."""
-    snippet = COMPILE_SNIPPET.replace("ENGINES", repr(COMPILED))
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        out = []
-        for _ in range(2):  # cold, then from the cache the first run wrote
-            res = subprocess.run([sys.executable, "-c", snippet], env=env, capture_output=True,
-                                 text=True, check=True)
-            out.append([float(v) for v in res.stdout.split()])
+    """Per engine: (import, first run) in a fresh process with an empty numba cache, then
+    the same in a fresh process from the cache the first wrote."""
+    out = {}
+    for name in COMPILED:
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+            out[name] = []
+            for _ in range(2):  # cold, then from the cache
+                res = subprocess.run([sys.executable, "-c", COMPILE_SNIPPET, name], env=env, capture_output=True,
+                                     text=True, check=True)
+                out[name].append([float(v) for v in res.stdout.split()])
     return out
+
+
+def compile_table(times, load):
+    lines = [
+        f"Compile time: the first `montecarlo.run` of a tiny scene (100 sites, 10 walkers, 100 taps) in a fresh "
+        f"process per engine, numba {numba.__version__}; 1-min load average {load[0]:.2f} before and "
+        f"{load[1]:.2f} after.",
+        "",
+        "| first run of `montecarlo.run` (fresh process) | " + " | ".join(COMPILED) + " |",
+        "|---|" + "---:|" * len(COMPILED),
+        "| cold (empty numba cache) | " + " | ".join(f"{times[e][0][1]:.2f} s" for e in COMPILED) + " |",
+        "| from cache | " + " | ".join(f"{times[e][1][1]:.2f} s" for e in COMPILED) + " |",
+        "| (import of landscape and montecarlo, cold) | " + " | ".join(f"{times[e][0][0]:.2f} s" for e in COMPILED)
+        + " |",
+    ]
+    return lines
 
 
 def timed(fn, rounds):
@@ -143,7 +226,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--readme", action="store_true", help="write the table into README.md")
+    parser.add_argument("--compile-only", action="store_true", help="only the compile-time table, not into README")
     args = parser.parse_args()
+    if args.compile_only:
+        load = [os.getloadavg()[0]]
+        times = compile_times()
+        print("\n".join(compile_table(times, load + [os.getloadavg()[0]])))
+        return
 
     ls = landscape.sinai(N_SITES, seed=1)
     scene = montecarlo.Scene(landscape=ls, walkers=WALKERS,
@@ -151,22 +240,33 @@ def main():
                              samples=[0, STEPS], seed=1)
     engine(scene, 1)  # compile outside the timing
     engine(scene, 1, "rejection_free")
-    methods = {
-        "montecarlo metropolis, 1 thread": lambda: engine(scene, 1),
-        "montecarlo metropolis, 2 threads": lambda: engine(scene, 2),
-        "montecarlo rejection_free, 2 threads": lambda: engine(scene, 2, "rejection_free"),
-        "numpy, direct": lambda: numpy_direct(ls.energy, STEPS // 20, np.random.default_rng(1)),
-        "numpy, tabulated": lambda: numpy_tabulated(ls.energy, STEPS // 20, np.random.default_rng(1)),
-    }
+    probes = {width: Probe(ls.energy, width) for width in PROBE_WIDTHS}
+    methods = {}
+    for threads in (1, 2):
+        s_ = "" if threads == 1 else "s"
+        for width, probe in probes.items():
+            label = "scalar kernel" if width == 1 else f"interleaved x{width}"
+            methods[f"probe, {label}, {threads} thread{s_}"] = (threads, lambda p=probe, t=threads: p(t))
+        methods[f"montecarlo metropolis, {threads} thread{s_}"] = (threads, lambda t=threads: engine(scene, t))
+        methods[f"montecarlo rejection_free, {threads} thread{s_}"] = (
+            threads, lambda t=threads: engine(scene, t, "rejection_free"))
+    methods["numpy, direct"] = (None, lambda: numpy_direct(ls.energy, STEPS // 20, np.random.default_rng(1)))
+    methods["numpy, tabulated"] = (None, lambda: numpy_tabulated(ls.energy, STEPS // 20, np.random.default_rng(1)))
     steps_of = {name: STEPS // 20 if name.startswith("numpy") else STEPS for name in methods}
     rates = {name: [] for name in methods}
+    load = [os.getloadavg()[0]]
     for _ in range(args.rounds):
-        for name, fn in methods.items():
+        for name, (_, fn) in methods.items():
             t = time.perf_counter()
-            fn()
-            rates[name].append(WALKERS * steps_of[name] / (time.perf_counter() - t))
+            kernel_time = fn()  # a probe times its kernel alone
+            elapsed = kernel_time if isinstance(kernel_time, float) else time.perf_counter() - t
+            rates[name].append(WALKERS * steps_of[name] / elapsed)
+    load.append(os.getloadavg()[0])
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     median = {name: statistics.median(r) for name, r in rates.items()}
+    scalar = {t: median[f"probe, scalar kernel, {t} thread{'' if t == 1 else 's'}"] for t in (1, 2)}
+    interleaved = {t: max(median[f"probe, interleaved x{w}, {t} thread{'' if t == 1 else 's'}"]
+                          for w in PROBE_WIDTHS if w > 1) for t in (1, 2)}
     cross = crossover(ls, args.rounds)
     exact_scene = scene.replace(walkers=1, protocol=montecarlo.Tapping(temperature=TEMPERATURE, taps=10**12),
                                 samples=[0, STEPS, 10**12])
@@ -175,22 +275,34 @@ def main():
     rg_scene = scene.replace(protocol=montecarlo.Tapping(temperature=TEMPERATURE, taps=10**18), samples=50)
     montecarlo.run(rg_scene, engine="rg", progress=False)
     rg_time = timed(lambda: montecarlo.run(rg_scene, engine="rg", progress=False), args.rounds)
-    cold, warm = compile_times()
+    compile_load = [os.getloadavg()[0]]
+    compiled = compile_times()
+    compile_load.append(os.getloadavg()[0])
 
     lines = [
         f"Sampling-engine throughput: {WALKERS:,} walkers, Sinai landscape of 2^20 sites, T = {TEMPERATURE:g}, "
         f"median of {args.rounds} alternating rounds ({os.cpu_count()} cores, numba {numba.__version__}, "
-        f"numpy {np.__version__}).",
+        f"numpy {np.__version__}); 1-min load average {load[0]:.2f} before the rounds and {load[1]:.2f} after "
+        "(2 cores shared with other work: with a load above 2 the 2-thread figures fall towards the 1-thread ones). "
+        "\"vs probe\" compares with the faster interleaved probe on the same number of threads.",
         "",
-        "| method | walker-steps/s | vs numpy, direct | vs numpy, tabulated |",
-        "|---|---:|---:|---:|",
+        "| method | walker-steps/s | vs numpy, direct | vs numpy, tabulated | vs scalar kernel | vs probe |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for name, rate in median.items():
+        threads = methods[name][0]
+        rel = (f"{rate / scalar[threads]:.2f}x | {rate / interleaved[threads]:.2f}x" if threads else "- | -")
         lines.append(f"| {name} | {rate / 1e6:,.0f} M | {rate / median['numpy, direct']:.1f}x "
-                     f"| {rate / median['numpy, tabulated']:.1f}x |")
+                     f"| {rate / median['numpy, tabulated']:.1f}x | {rel} |")
+    rf_ratio = [median[f"montecarlo rejection_free, {t} thread{'' if t == 1 else 's'}"]
+                / median[f"montecarlo metropolis, {t} thread{'' if t == 1 else 's'}"] for t in (1, 2)]
     lines += [
         "",
-        f"Sampler crossover (same landscape, {WALKERS:,} walkers, {CROSSOVER_STEPS} steps, 2 threads): engine \"auto\" samples "
+        f"rejection_free at T = {TEMPERATURE:g} against metropolis: {rf_ratio[0]:.2f}x on 1 thread, "
+        f"{rf_ratio[1]:.2f}x on 2.",
+        "",
+        f"Sampler crossover (same landscape, {WALKERS:,} walkers, {CROSSOVER_STEPS} steps, 2 threads): "
+        "engine \"auto\" samples "
         f"with holding times below an acceptance at rest of {montecarlo.engines.REJECTION_FREE_BELOW}.",
         "",
         "| T | acceptance at rest | metropolis | rejection_free | rejection_free speed-up |",
@@ -205,11 +317,7 @@ def main():
         f"| exact: samples at 0, 2e4 and 1e12 steps | {exact_time:.2f} s |",
         f"| rg: 1e4 walkers, 50 samples out to 1e18 taps | {rg_time:.2f} s |",
         "",
-        "| first call of `montecarlo.run` (fresh process) | import | " + " | ".join(COMPILED) + " |",
-        "|---|---:|" + "---:|" * len(COMPILED),
-        "| cold (empty numba cache) | " + " | ".join(f"{t:.2f} s" for t in cold) + " |",
-        "| from cache | " + " | ".join(f"{t:.2f} s" for t in warm) + " |",
-    ]
+    ] + compile_table(compiled, compile_load)
     report("throughput", "\n".join(lines), args.readme)
 
 
