@@ -41,41 +41,21 @@ def _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites):
 
 
 @njit(cache=True)
-def _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap,
-                       quench, energy, scale, mean_acc, m2_acc, positions_out):
-    """One walker through every segment (the general path: any walker, quench or not)."""
-    n_sites = np.uint64(energy.size)
-    x, wind = np.uint64(positions[i]), winding[i]
-    s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-    for k in range(taps.size):
-        if quench:
-            for _ in range(taps[k]):
-                for _ in range(steps_per_tap):
-                    x, wind, s0, s1, s2, s3 = _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites)
-                x, wind, s0, s1, s2, s3 = quench_walker(x, wind, s0, s1, s2, s3, energy, periodic)
-        else:
-            for _ in range(taps[k] * steps_per_tap):
-                x, wind, s0, s1, s2, s3 = _step(x, wind, s0, s1, s2, s3, thresh, periodic, n_sites)
-        j = record[k]
-        if j >= 0:
-            record_sample(x, wind, b, j, i - first + 1, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i)
-    positions[i], winding[i] = np.int64(x), wind
-    state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
-
-
-@njit(cache=True)
-def _group(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
+def _group(i, count, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
            energy, scale, mean_acc, m2_acc, positions_out):
-    """Walkers i .. i + 3 through every segment, interleaved (see ``advance``)."""
+    """Walkers i .. i + count - 1 (count <= 4) through every segment, interleaved (see
+    ``advance``). With count < 4 (the last block's remainder) the spare lanes run a copy
+    of walker i + count - 1 and write nothing."""
     n_sites = np.uint64(energy.size)
+    ib, ic, id_ = i + min(1, count - 1), i + min(2, count - 1), i + min(3, count - 1)
     xa, wa = np.uint64(positions[i]), winding[i]
-    xb, wb = np.uint64(positions[i + 1]), winding[i + 1]
-    xc, wc = np.uint64(positions[i + 2]), winding[i + 2]
-    xd, wd = np.uint64(positions[i + 3]), winding[i + 3]
+    xb, wb = np.uint64(positions[ib]), winding[ib]
+    xc, wc = np.uint64(positions[ic]), winding[ic]
+    xd, wd = np.uint64(positions[id_]), winding[id_]
     a0, a1, a2, a3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-    b0, b1, b2, b3 = state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3]
-    c0, c1, c2, c3 = state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3]
-    d0, d1, d2, d3 = state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3]
+    b0, b1, b2, b3 = state[ib, 0], state[ib, 1], state[ib, 2], state[ib, 3]
+    c0, c1, c2, c3 = state[ic, 0], state[ic, 1], state[ic, 2], state[ic, 3]
+    d0, d1, d2, d3 = state[id_, 0], state[id_, 1], state[id_, 2], state[id_, 3]
     for k in range(taps.size):
         runs, steps = (taps[k], steps_per_tap) if quench else (1, taps[k] * steps_per_tap)
         for _ in range(runs):
@@ -100,17 +80,26 @@ def _group(i, b, first, positions, winding, state, thresh, periodic, taps, recor
         if j >= 0:
             n = i - first + 1
             record_sample(xa, wa, b, j, n, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i)
-            record_sample(xb, wb, b, j, n + 1, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 1)
-            record_sample(xc, wc, b, j, n + 2, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 2)
-            record_sample(xd, wd, b, j, n + 3, energy, n_sites, scale, mean_acc, m2_acc, positions_out, i + 3)
+            if count > 1:
+                record_sample(xb, wb, b, j, n + 1, energy, n_sites, scale, mean_acc, m2_acc, positions_out,
+                              i + 1)
+            if count > 2:
+                record_sample(xc, wc, b, j, n + 2, energy, n_sites, scale, mean_acc, m2_acc, positions_out,
+                              i + 2)
+            if count > 3:
+                record_sample(xd, wd, b, j, n + 3, energy, n_sites, scale, mean_acc, m2_acc, positions_out,
+                              i + 3)
     positions[i], winding[i] = np.int64(xa), wa
-    positions[i + 1], winding[i + 1] = np.int64(xb), wb
-    positions[i + 2], winding[i + 2] = np.int64(xc), wc
-    positions[i + 3], winding[i + 3] = np.int64(xd), wd
     state[i, 0], state[i, 1], state[i, 2], state[i, 3] = a0, a1, a2, a3
-    state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3] = b0, b1, b2, b3
-    state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3] = c0, c1, c2, c3
-    state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
+    if count > 1:
+        positions[i + 1], winding[i + 1] = np.int64(xb), wb
+        state[i + 1, 0], state[i + 1, 1], state[i + 1, 2], state[i + 1, 3] = b0, b1, b2, b3
+    if count > 2:
+        positions[i + 2], winding[i + 2] = np.int64(xc), wc
+        state[i + 2, 0], state[i + 2, 1], state[i + 2, 2], state[i + 2, 3] = c0, c1, c2, c3
+    if count > 3:
+        positions[i + 3], winding[i + 3] = np.int64(xd), wd
+        state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
 
 
 #: Walkers advanced together in one inner iteration (``_group``): 4 and 8 measured equal
@@ -121,18 +110,12 @@ WIDTH = 4
 @njit(cache=True)
 def _block(b, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, scale,
            mean_acc, m2_acc, positions_out):
-    """The walkers of block b: four at a time, the last block's remainder one at a time."""
+    """The walkers of block b, four at a time (the last group of the last block may be short)."""
     first = b * BLOCK
     stop = min(first + BLOCK, positions.shape[0])
-    i = first
-    while i + WIDTH <= stop:
-        _group(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
-               energy, scale, mean_acc, m2_acc, positions_out)
-        i += WIDTH
-    while i < stop:
-        _walker(i, b, first, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
-                energy, scale, mean_acc, m2_acc, positions_out)
-        i += 1
+    for i in range(first, stop, WIDTH):
+        _group(i, min(WIDTH, stop - i), b, first, positions, winding, state, thresh, periodic, taps, record,
+               steps_per_tap, quench, energy, scale, mean_acc, m2_acc, positions_out)
 
 
 @njit(cache=True, parallel=True)
