@@ -67,11 +67,14 @@ def descent_targets(energy, periodic, via_left, via_right):
     n = energy.size
     for x in range(n):
         left, right, down_left, down_right = downhill(energy, x, n, periodic)
-        if down_left and down_right:
-            via_left[x] = rest_site(left, energy, periodic)
-            via_right[x] = rest_site(right, energy, periodic)
-        else:
-            via_left[x] = via_right[x] = rest_site(x, energy, periodic)
+        both = down_left and down_right
+        # one call site of the inlined rest_site (not three): a third of the compile
+        for k in range(2 if both else 1):
+            end = rest_site((right if k else left) if both else x, energy, periodic)
+            if k == 0:
+                via_left[x] = via_right[x] = end
+            else:
+                via_right[x] = end
 
 
 @njit(cache=True)
