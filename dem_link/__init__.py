@@ -27,5 +27,5 @@ __all__ = [
     "cyclic_histories",
     "fit_stretched_exponential", "fit_shear_law", "shear_law",
     "shear_jamming_series",
-    "load_reference", "save_reference", "calibrate", "shear_comparison",
+    "load_reference", "save_reference", "calibrate", "shear_comparison", "plotting",
 ]
