@@ -19,9 +19,9 @@ import xarray as xr
 
 import landscape
 from _mesocompaction.provenance import provenance
-from montecarlo import Scene, Tapping, fit, plan, run
+from montecarlo import Scene, Tapping, fit, run
 from montecarlo.fit import LAWS
-from montecarlo.rg import DEFAULT_LOG_T0, valley_means
+from montecarlo.rg import DEFAULT_LOG_T0
 
 __all__ = ["calibrate", "shear_comparison", "DEFAULT_SCENE", "DEFAULT_FREE", "KWW_FIXED", "history_series"]
 
@@ -74,7 +74,7 @@ def history_series(history) -> tuple[xr.DataArray, xr.DataArray | None]:
         raise ValueError("history's phi_J must be finite (a cycle that never unjammed has NaN)")
     if sigma is not None and not np.all(np.isfinite(sigma.values) & (sigma.values > 0)):
         sigma = None  # a zero or missing spread: weigh every point alike
-    keep = [c for c in data.dims]
+    keep = list(data.dims)
     data = data.drop_vars([c for c in data.coords if c not in keep]).rename(cycle="tap")
     data = data.transpose("phi_max", "tap").assign_attrs(units="1", long_name="jamming point phi_J")
     if sigma is not None:
@@ -87,20 +87,30 @@ def history_series(history) -> tuple[xr.DataArray, xr.DataArray | None]:
 _JAMMED_AT_ONCE = 1e-3
 
 
+def _steps_per_tap(best: xr.DataArray, scene: Scene) -> int:
+    """The fitted steps per tap where it was profiled, else the scene's."""
+    return int(best.sel(parameter="steps_per_tap")) if "steps_per_tap" in best.parameter else \
+        scene.protocol.steps_per_tap
+
+
+def _mapped_density(best: xr.DataArray, scene: Scene, protocol, samples, engine: str) -> np.ndarray:
+    """The calibrated model's phi_J at ``samples`` under ``protocol``: the (quenched) density
+    through the fitted map."""
+    one = scene.replace(protocol=protocol, samples=[int(t) for t in samples], observables=("density",))
+    ds = run(one, engine=engine, progress=False).sel(tap=[int(t) for t in samples])
+    nu = ds["density_quenched" if "realization" in ds.dims else "density"].values
+    lo, hi = float(best.sel(parameter="rho_loose")), float(best.sel(parameter="rho_dense"))
+    return lo + (hi - lo) * nu
+
+
 def _model_prediction(result: xr.Dataset, scene: Scene, amplitude: float, taps) -> np.ndarray:
     """The curve of a power-map model fit at another amplitude."""
     best = result.best_fit
     temperature = float(best.sel(parameter="temperature_ref")) * (
         amplitude / result.attrs["curve_ref"]) ** float(best.sel(parameter="temperature_exponent"))
-    steps = int(best.sel(parameter="steps_per_tap")) if "steps_per_tap" in best.parameter else \
-        scene.protocol.steps_per_tap
-    one = scene.replace(protocol=Tapping(temperature=temperature, taps=int(max(taps)), steps_per_tap=steps,
-                                         quench=scene.protocol.quench),
-                        samples=[int(t) for t in taps], observables=("density",))
-    ds = run(one, engine=result.attrs["engine"], progress=False).sel(tap=list(taps))
-    nu = ds["density_quenched" if "realization" in ds.dims else "density"].values
-    lo, hi = float(best.sel(parameter="rho_loose")), float(best.sel(parameter="rho_dense"))
-    return lo + (hi - lo) * nu
+    protocol = Tapping(temperature=temperature, taps=int(max(taps)), steps_per_tap=_steps_per_tap(best, scene),
+                       quench=scene.protocol.quench)
+    return _mapped_density(best, scene, protocol, taps, result.attrs["engine"])
 
 
 def _kww_prediction(kww: xr.Dataset, amplitude: float, taps) -> np.ndarray:
@@ -115,26 +125,20 @@ def _kww_prediction(kww: xr.Dataset, amplitude: float, taps) -> np.ndarray:
 
 def _valleys(result: xr.Dataset, scene: Scene, taps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean depth and barrier of the valleys the calibrated walkers occupy at the last cycle,
-    per amplitude, from the exact site distribution at scale Gamma = T ln(t s / t0)."""
-    best = result.best_fit
-    steps = int(best.sel(parameter="steps_per_tap")) if "steps_per_tap" in best.parameter else \
-        scene.protocol.steps_per_tap
-    last = int(max(taps))
-    depth, barrier, scale = [], [], []
+    and their scale Gamma = T ln(t s / t0), per amplitude: the exact engine's "valleys" (means
+    over its site distribution; the first realization of a recipe)."""
+    steps, last = _steps_per_tap(result.best_fit, scene), int(max(taps))
+    rows = []
     for temperature in np.atleast_1d(result.model_temperature.values):
         one = scene.replace(protocol=Tapping(temperature=float(temperature), taps=last, steps_per_tap=steps,
                                              quench=scene.protocol.quench),
-                            samples=[0, last], observables=("occupation",))
-        chosen = plan(one, engine="exact")
-        p = run(one, engine="exact", progress=False)["occupation"].sel(tap=last)
-        if "realization" in p.dims:
-            p = p.isel(realization=0)
-        gamma = max(0.0, float(temperature) * (np.log(last * steps) - DEFAULT_LOG_T0))
-        d, b = valley_means(chosen.landscape, p.values, gamma)
-        depth.append(float(d))
-        barrier.append(float(b))
-        scale.append(gamma)
-    return np.array(depth), np.array(barrier), np.array(scale)
+                            samples=[0, last], observables=("valleys",))
+        ds = run(one, engine="exact", progress=False).sel(tap=last)
+        if "realization" in ds.dims:
+            ds = ds.isel(realization=0)
+        rows.append([float(ds[name]) for name in ("valley_depth_mean", "valley_barrier_mean", "valley_scale")])
+    depth, barrier, scale = np.array(rows).T
+    return depth, barrier, scale
 
 
 def calibrate(history, *, scene: Scene | None = None, free: dict | None = None, fixed: dict | None = None,
@@ -326,17 +330,12 @@ def shear_comparison(calibration: xr.Dataset, history: xr.Dataset, *, phi_max: f
         raise ValueError(f"phi_max must be one of the calibrated amplitudes {amplitudes.tolist()}, got {phi_max}")
     temperature = float(calibration.model_temperature.sel(phi_max=phi_max))
     best = calibration.best_fit
-    steps = int(best.sel(parameter="steps_per_tap")) if "steps_per_tap" in best.parameter else \
-        scene.protocol.steps_per_tap
     before = int(calibration.cycle.max())
     jump = Jump(temperature_before=temperature, temperature_after=temperature * temperature_factor,
-                taps_before=before, taps_after=taps_after, steps_per_tap=steps, quench=scene.protocol.quench)
+                taps_before=before, taps_after=taps_after, steps_per_tap=_steps_per_tap(best, scene),
+                quench=scene.protocol.quench)
     since = np.arange(0, taps_after + 1)
-    one = scene.replace(protocol=jump, samples=[int(before + t) for t in since], observables=("density",))
-    ds = run(one, engine=calibration.attrs["engine"], progress=False)
-    nu = ds["density_quenched" if "realization" in ds.dims else "density"].values
-    lo, hi = float(best.sel(parameter="rho_loose")), float(best.sel(parameter="rho_dense"))
-    model_phi = lo + (hi - lo) * nu
+    model_phi = _mapped_density(best, scene, jump, before + since, calibration.attrs["engine"])
     model_drop = model_phi - model_phi[0]
     deepest = int(np.argmin(model_drop))
     model_sign = int(np.sign(model_drop[deepest])) if deepest > 0 else 0

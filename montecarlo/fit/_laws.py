@@ -399,7 +399,7 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds, fixed):
     if not np.all(t >= 0):
         raise ValueError(f"data[{dim!r}] must be >= 0 for the {law.name} law, got {t.min()}")
     n_par = len(law.parameters)
-    fixed = _checked_names("fixed", fixed, law)
+    fixed = _checked_names("fixed", fixed, law.parameters, f"parameters of the {law.name} law")
     n_free = n_par - len(fixed)
     if n_free == 0:
         raise ValueError(
@@ -420,7 +420,7 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds, fixed):
     sigma_rows = None if sigma is None else _checked_sigma(sigma, data, dim)
     lower = np.array([lo for lo, _ in law.bounds])
     upper = np.array([hi for _, hi in law.bounds])
-    for name, pair in _checked_names("bounds", bounds, law).items():
+    for name, pair in _checked_names("bounds", bounds, law.parameters, f"parameters of the {law.name} law").items():
         if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
             raise ValueError(f"bounds[{name!r}] must be a (lower, upper) pair, got {pair!r}")
         lo = check_real(f"bounds[{name!r}][0]", pair[0], allow_inf=True)
@@ -436,7 +436,7 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds, fixed):
         if not lower[k] <= held[k] <= upper[k]:
             raise ValueError(f"fixed[{name!r}] must lie within its bounds ({lower[k]}, {upper[k]}), got {given}")
     start = [None] * n_par
-    for name, guess in _checked_names("p0", p0, law).items():
+    for name, guess in _checked_names("p0", p0, law.parameters, f"parameters of the {law.name} law").items():
         k = law.parameters.index(name)
         if name in fixed:
             raise ValueError(f"p0[{name!r}] must not be given for a fixed parameter, got {guess} "
@@ -447,15 +447,16 @@ def _checked_inputs(data, law, dim, sigma, p0, bounds, fixed):
     return t, y, sigma_rows, start, lower, upper, held
 
 
-def _checked_names(field: str, mapping, law: Law) -> dict:
+def _checked_names(field: str, mapping, names, what: str) -> dict:
+    """``mapping`` (None: empty) checked to be a dict keyed by ``names``, described as ``what``."""
     if mapping is None:
         return {}
     if not isinstance(mapping, dict):
         raise TypeError(f"{field} must be a dict keyed by parameter name, got {type(mapping).__name__}")
-    unknown = [name for name in mapping if name not in law.parameters]
+    unknown = [name for name in mapping if name not in names]
     if unknown:
-        raise ValueError(f"{field} must be keyed by parameters of the {law.name} law {law.parameters}, got {unknown}")
-    return mapping
+        raise ValueError(f"{field} must be keyed by {what} {names}, got {unknown}")
+    return dict(mapping)
 
 
 def _checked_sigma(sigma, data: xr.DataArray, dim: str) -> np.ndarray:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import numbers
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -19,7 +18,7 @@ from _mesocompaction.provenance import provenance
 from ..engines import plan, run
 from ..protocols import Tapping
 from ..scene import Scene
-from ._laws import AIC_FORMULA, BIC_FORMULA, BOUND_RTOL, information_criteria
+from ._laws import AIC_FORMULA, BIC_FORMULA, BOUND_RTOL, _checked_names, _checked_sigma, information_criteria
 
 __all__ = ["model", "TEMPERATURE_MAPS", "UNDETERMINED_STDERR", "MODEL_PARAMETERS"]
 
@@ -328,7 +327,7 @@ def _setup(data, scene, free, sigma, dim, temperature_map, fixed, p0, engine, ca
     y = data.transpose(*others, dim).values.astype(float).reshape(-1, taps.size)
     if not np.all(np.isfinite(y)):
         raise ValueError(f"data must be finite everywhere, got {int((~np.isfinite(y)).sum())} non-finite values")
-    sigma_rows = None if sigma is None else _checked_sigma(sigma, data, others, dim)
+    sigma_rows = None if sigma is None else _checked_sigma(sigma, data, dim)  # (curves, taps)
     curve_values = None
     if curve_dim is not None:
         curve_values = np.asarray(data[curve_dim].values, dtype=float) if curve_dim in data.coords else None
@@ -358,9 +357,9 @@ def _setup(data, scene, free, sigma, dim, temperature_map, fixed, p0, engine, ca
         for name in ("step", "n_sites"):
             if name in scene.landscape.params:
                 given[name] = scene.landscape.params[name]
-    free = _checked_names("free", free, names)
-    fixed = _checked_names("fixed", fixed, names)
-    p0 = _checked_names("p0", p0, names)
+    free = _checked_names("free", free, names, "parameters among")
+    fixed = _checked_names("fixed", fixed, names, "parameters among")
+    p0 = _checked_names("p0", p0, names, "parameters among")
     both = sorted(set(free) & set(fixed))
     if both:
         raise ValueError(f"{both[0]!r} must be either free or fixed, not both")
@@ -435,33 +434,6 @@ def _chosen_engine(problem: _Problem, engine: str) -> str:
                          steps_per_tap=int(values["steps_per_tap"]), quench=bool(values["quench"])),
         samples=tuple(int(t) for t in problem.taps), observables=("density",))
     return plan(scene, engine=engine).engine
-
-
-def _checked_names(field: str, mapping, names) -> dict:
-    if mapping is None:
-        return {}
-    if not isinstance(mapping, dict):
-        raise TypeError(f"{field} must be a dict keyed by parameter name, got {type(mapping).__name__}")
-    unknown = [n for n in mapping if n not in names]
-    if unknown:
-        raise ValueError(f"{field} must be keyed by parameters among {names}, got {unknown}")
-    return dict(mapping)
-
-
-def _checked_sigma(sigma, data, others, dim) -> np.ndarray:
-    if isinstance(sigma, xr.DataArray):
-        extra = [d for d in sigma.dims if d not in data.dims]
-        if extra:
-            raise ValueError(f"sigma must only have dimensions of data {data.dims}, got extra {extra}")
-        values = sigma.broadcast_like(data).transpose(*others, dim).values
-    elif isinstance(sigma, numbers.Real) and not isinstance(sigma, bool):
-        values = np.full(data.transpose(*others, dim).shape, float(sigma))
-    else:
-        raise TypeError(f"sigma must be a positive number, an xarray.DataArray or None, got {type(sigma).__name__}")
-    values = values.astype(float).reshape(-1, data.sizes[dim])
-    if not np.all(np.isfinite(values) & (values > 0)):
-        raise ValueError(f"sigma must be finite and > 0 everywhere, got minimum {np.nanmin(values)}")
-    return values
 
 
 def _values(problem: _Problem, u, combo: dict) -> dict:
@@ -712,9 +684,7 @@ def _result(data, problem: _Problem, best: dict, combos, profile, dim) -> xr.Dat
         transform[reported.index("rho_dense"), names.index("rho_loose")] = 1.0
         transform[reported.index("rho_dense"), names.index("ln_scale")] = hi - lo
     covariance = transform @ cov_a @ transform.T
-    bad = np.zeros(len(reported), dtype=bool)
-    for i in range(len(reported)):
-        bad[i] = bool(np.any(undetermined & (transform[i] != 0)))
+    bad = (transform[:, undetermined] != 0).any(axis=1)  # a parameter that moves along an undetermined coordinate
     for name in ("n_sites", "quench"):  # profiled, not in the local analysis
         if name in problem.discrete:
             covariance[reported.index(name), :] = np.nan
