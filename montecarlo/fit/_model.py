@@ -111,22 +111,25 @@ class _Problem:
             return np.array([values[_each_name(v)] for v in self.curve_values])
         return values["temperature_ref"] * (self.curve_values / self.curve_ref) ** values["temperature_exponent"]
 
-    def curves(self, values: dict):
-        """The model's nu at the data's taps, (curves, taps), and its sampling variance."""
-        scene = self.scene
-        landscape = scene.landscape
+    def scene_at(self, values: dict, temperature: float) -> Scene:
+        """The scene of one parameter point and temperature, sampled at the data's taps."""
+        landscape = self.scene.landscape
         if isinstance(landscape, Recipe) and ("step" in values or "n_sites" in values):
             params = dict(landscape.params)
             for name in ("step", "n_sites"):
                 if name in values:
                     params[name] = int(values[name]) if name == "n_sites" else values[name]
             landscape = Recipe(generator=landscape.generator, params=params)
+        protocol = Tapping(temperature=float(temperature), taps=int(self.taps.max()),
+                           steps_per_tap=int(values["steps_per_tap"]), quench=bool(values["quench"]))
+        return self.scene.replace(landscape=landscape, protocol=protocol, samples=tuple(int(t) for t in self.taps),
+                                  observables=("density",))
+
+    def curves(self, values: dict):
+        """The model's nu at the data's taps, (curves, taps), and its sampling variance."""
         nus, variances = [], []
         for temperature in self.temperatures(values):
-            protocol = Tapping(temperature=float(temperature), taps=int(self.taps.max()),
-                               steps_per_tap=int(values["steps_per_tap"]), quench=bool(values["quench"]))
-            one = scene.replace(landscape=landscape, protocol=protocol, samples=tuple(int(t) for t in self.taps),
-                                observables=("density",))
+            one = self.scene_at(values, temperature)
             ds = run(one, engine=self.engine, progress=False).sel(tap=self.taps)
             if "realization" in ds.dims:
                 r = ds.sizes["realization"]
@@ -428,12 +431,7 @@ def _setup(data, scene, free, sigma, dim, temperature_map, fixed, p0, engine, ca
 def _chosen_engine(problem: _Problem, engine: str) -> str:
     """The engine for every evaluation: what ``plan`` picks on the most expensive candidate."""
     values = _values(problem, problem.start, {k: v[-1] for k, v in problem.discrete.items()})
-    temperature = float(problem.temperatures(values).min())
-    scene = problem.scene.replace(
-        protocol=Tapping(temperature=temperature, taps=int(problem.taps.max()),
-                         steps_per_tap=int(values["steps_per_tap"]), quench=bool(values["quench"])),
-        samples=tuple(int(t) for t in problem.taps), observables=("density",))
-    return plan(scene, engine=engine).engine
+    return plan(problem.scene_at(values, problem.temperatures(values).min()), engine=engine).engine
 
 
 def _values(problem: _Problem, u, combo: dict) -> dict:
