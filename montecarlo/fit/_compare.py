@@ -79,13 +79,13 @@ def compare(data: xr.DataArray, scene=None, *, free: dict | None = None, sigma=N
         k = n_points - int(result.degrees_of_freedom)
         rows.append(("model", float(result.chi_square), k, bool(result.converged), str(result.reason.values),
                      result.fitted.transpose(*data.dims)))
+    labels = _curve_labels(data, dim)
     for name in laws:
         result = fit_law(data, LAWS[name], dim=dim, sigma=sigma)
         k = int((~result.parameter_fixed.values).sum()) * (n_points // data.sizes[dim])
         chi = result.chi_square.values
         failed = ~np.isfinite(chi)
         reasons = np.atleast_1d(result.reason.values)
-        labels = _curve_labels(data, dim)
         reason = "; ".join(f"{label}: {r}" for label, r in zip(labels, reasons) if r)
         rows.append((name, float(np.inf if failed.any() else chi.sum()), k,
                      bool(np.all(result.converged.values)), reason, result.fitted.transpose(*data.dims)))
