@@ -11,7 +11,9 @@ same rounds:
 
 - "probe": a bare numba kernel with the engine's own draw (one xoshiro256** draw per
   walker-step) and acceptance table, no observables, no chunking; timed on the kernel
-  alone. Width 1 is the scalar kernel (one walker at a time); widths 4 and 8 advance
+  alone, its threads run as the engines run theirs (ranges of walkers in Python threads,
+  ``montecarlo._threads.in_threads``; a numba parallel loop in the same process leaves
+  OpenMP threads spinning that slow the engine measured next). Width 1 is the scalar kernel (one walker at a time); widths 4 and 8 advance
   that many walkers per inner iteration, so their independent dependency chains
   overlap: the limit the interleaved engine is measured against;
 
@@ -32,7 +34,8 @@ sample at 2e4 steps and one at 1e12: the cost does not depend on steps) and
 "rg" (2^20 sites, 1e4 walkers, 50 samples out to 1e18 taps).
 
 Compile time: for each engine a fresh process with an empty NUMBA_CACHE_DIR times
-its first ``montecarlo.run`` of a tiny scene (cold), then a second fresh process with
+its first ``montecarlo.run`` of a tiny scene (100 sites, 10 walkers, 10^4 taps: "exact" takes
+its contour path there, the one of the default scene's long times; cold), then a second fresh process with
 the cache the first wrote (cached). Each process first builds a small xarray Dataset,
 so xarray's own lazy imports are not counted as the engine's. ``--compile-only``
 prints only this table.
@@ -52,7 +55,7 @@ import time
 
 import numba
 from _readme import report
-from numba import njit, prange
+from numba import njit
 import numpy as np
 
 import landscape
@@ -60,13 +63,14 @@ import montecarlo
 
 from montecarlo._metropolis_kernels import thresholds
 from montecarlo._random import next_draw, seed_walkers
+from montecarlo._threads import in_threads
 
 N_SITES, WALKERS, STEPS, TEMPERATURE = 2**20, 10_000, 20_000, 1.0
 PROBE_WIDTHS = (1, 4, 8)
 
 _PROBE = """
-def probe(positions, state, thresh, steps):
-    for g in prange(positions.shape[0] // {w}):
+def probe(first, stop, positions, state, thresh, steps):
+    for g in range(first, stop):
         i = g * {w}
 {load}
         for _ in range(steps):
@@ -89,10 +93,11 @@ def make_probe(width):
     store = "\n".join(f"{ind}positions[i + {j}] = np.int64(x{j})\n"
                       f"{ind}state[i + {j}, 0], state[i + {j}, 1], state[i + {j}, 2], state[i + {j}, 3] = "
                       f"a{j}, b{j}, c{j}, d{j}" for j in range(width))
-    namespace = {"np": np, "prange": prange, "next_draw": next_draw, "ONE": np.uint64(1), "TWO": np.uint64(2),
+    namespace = {"np": np, "next_draw": next_draw, "ONE": np.uint64(1), "TWO": np.uint64(2),
                  "S11": np.uint64(11), "S63": np.uint64(63)}
     exec(_PROBE.format(w=width, load=load, step=step, store=store), namespace)
-    return njit(parallel=True)(namespace["probe"])
+    # threads as the engines run theirs: ranges of groups in Python threads (in_threads)
+    return njit(nogil=True)(namespace["probe"])
 
 
 class Probe:
@@ -104,14 +109,15 @@ class Probe:
         self.kernel = make_probe(width)
         self.start = np.random.default_rng(1).integers(0, energy.size, WALKERS)
         self.state = np.empty((WALKERS, 4), dtype=np.uint64)
-        seed_walkers(np.array([1, 2], dtype=np.uint64), 0, self.state)
-        self.kernel(self.start[:width].copy(), self.state[:width].copy(), self.thresh, 1)  # compile
+        seed_walkers(np.array([1, 2], dtype=np.uint64), 0, self.state, 0, self.start[:0])
+        self.width = width
+        self.kernel(0, 1, self.start[:width].copy(), self.state[:width].copy(), self.thresh, 1)  # compile
 
     def __call__(self, threads, steps=STEPS):
         numba.set_num_threads(threads)
         positions, state = self.start.copy(), self.state.copy()
         t = time.perf_counter()
-        self.kernel(positions, state, self.thresh, steps)
+        in_threads(self.kernel, WALKERS // self.width, positions, state, self.thresh, steps)
         return time.perf_counter() - t
 
 CROSSOVER_STEPS = 40_000
@@ -156,7 +162,7 @@ import landscape, montecarlo
 t_import = time.perf_counter() - t0
 xarray.Dataset({"a": ("x", np.zeros(2))}, coords={"x": [0, 1]})  # xarray's lazy imports, not the engine's
 scene = montecarlo.Scene(landscape=landscape.sinai(100, seed=1), walkers=10,
-                         protocol=montecarlo.Tapping(temperature=1.0, taps=100), seed=1)
+                         protocol=montecarlo.Tapping(temperature=1.0, taps=10_000), seed=1)
 t0 = time.perf_counter()
 montecarlo.run(scene, engine=sys.argv[1], progress=False)
 print(t_import, time.perf_counter() - t0)
@@ -181,7 +187,8 @@ def compile_times():
 
 def compile_table(times, load):
     lines = [
-        f"Compile time: the first `montecarlo.run` of a tiny scene (100 sites, 10 walkers, 100 taps) in a fresh "
+        f"Compile time: the first `montecarlo.run` of a tiny scene (100 sites, 10 walkers, 10^4 taps: long enough that "
+        f"\"exact\" takes its contour path, as at the default scene's times) in a fresh "
         f"process per engine, numba {numba.__version__}; 1-min load average {load[0]:.2f} before and "
         f"{load[1]:.2f} after.",
         "",

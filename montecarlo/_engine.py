@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 
-from ._random import draw_uniform_sites, seed_walkers
+from ._random import seed_walkers
 
 #: Observables computed from the walkers' recorded (unwrapped) positions.
 POSITION_OBSERVABLES = ("positions", "msd", "mad", "two_time", "occupation")
@@ -60,11 +60,10 @@ def initial_state(scene, key):
     """The walkers' start sites and stream states (a uniform start uses each walker's
     first draw)."""
     state = np.empty((scene.walkers, 4), dtype=np.uint64)
-    seed_walkers(key, 0, state)
     positions = np.empty(scene.walkers, dtype=np.int64)
-    if isinstance(scene.start, str):  # "uniform"
-        draw_uniform_sites(state, scene.n_sites, positions)
-    else:
+    uniform = isinstance(scene.start, str)  # "uniform"
+    seed_walkers(key, 0, state, scene.n_sites, positions if uniform else positions[:0])
+    if not uniform:
         positions[:] = scene.start
     return positions, state
 

@@ -146,15 +146,17 @@ def _solve_shifted(c, left, right, rhs, x, u, r):
 
 
 @helper
-def _solve(shifted, c, left, right, periodic, rhs, x, u, r, w, v):
-    """``x (c I - G) = rhs`` (shifted) or ``x (c I + G) = rhs``; on a ring the bond
+def _solve(sign, c, left, right, periodic, rhs, x, u, r, w, v):
+    """``x (c I + sign G) = rhs``, sign -1.0 (``_solve_shifted``) or 1.0; on a ring the bond
     (n-1, 0) is the rank-one term (left[0] e_0 - right[n-1] e_{n-1}) (e_0 - e_{n-1})^T of
-    G, added back by Sherman-Morrison."""
+    G, added back by Sherman-Morrison. (A float, not a bool: numba would compile a bool
+    constant's function once per value.)"""
+    shifted = sign < 0.0
     if shifted:
         _solve_shifted(c, left, right, rhs, x, u, r)
     else:
         _solve_generator(c, left, right, rhs, x, u, r)
-    if not periodic:
+    if periodic is None:  # True or None: walls compile no ring code
         return
     n = rhs.size
     v[:] = 0.0
@@ -164,7 +166,6 @@ def _solve(shifted, c, left, right, periodic, rhs, x, u, r, w, v):
         _solve_shifted(c, left, right, v, w, u, r)
     else:
         _solve_generator(c, left, right, v, w, u, r)
-    sign = -1.0 if shifted else 1.0
     xu = left[0] * x[0] - right[n - 1] * x[n - 1]
     wu = left[0] * w[0] - right[n - 1] * w[n - 1]
     f = sign * xu / (1.0 + sign * wu)
@@ -172,14 +173,22 @@ def _solve(shifted, c, left, right, periodic, rhs, x, u, r, w, v):
         x[i] -= f * w[i]
 
 
-@njit(cache=True, parallel=True, no_cfunc_wrapper=True)
-def contour_distribution(p, left, right, periodic, half_steps, out):
-    """``out = p Q^half_steps``, Q = P^2 (half_steps >= 16), by the Talbot contour."""
+@kernel
+def contour_nodes(first, stop, p, left, right, periodic, half_steps, acc):
+    """Row k of ``acc`` for the contour nodes k = first .. stop - 1 (of ``TALBOT_NODES // 2``):
+    the real part of node k's term of ``p Q^half_steps``, Q = P^2 (half_steps >= 16); the
+    sum of the rows over k is the result (``exact._steps``). Nodes are independent, so
+    threads take ranges of them (``_threads.in_threads``). ``periodic`` is True or None
+    (as in the samplers' kernels): walls compile no ring code."""
     n = p.size
-    nodes = TALBOT_NODES // 2
-    acc = np.zeros((nodes, n))
     h = TALBOT_NODES / half_steps
-    for k in prange(nodes):
+    y = np.empty(n, np.complex128)
+    u = np.empty(n, np.complex128)
+    r = np.empty(n, np.complex128)
+    ws = np.empty(n if periodic is not None else 0, np.complex128)
+    vs = np.empty(n if periodic is not None else 0, np.complex128)
+    rhs = np.empty(n, np.complex128)
+    for k in range(first, stop):
         theta = (k + 0.5) * (2.0 * np.pi / TALBOT_NODES)
         cot = 1.0 / np.tan(_ALPHA * theta)
         w = h * complex(_SIGMA + _MU * theta * cot, _NU * theta)
@@ -187,22 +196,13 @@ def contour_distribution(p, left, right, periodic, half_steps, out):
         # dz = e^{w/2} - 1 without cancellation
         hr, hi = 0.5 * w.real, 0.5 * w.imag
         dz = complex(np.expm1(hr) * np.cos(hi) - 2.0 * np.sin(0.5 * hi) ** 2, np.exp(hr) * np.sin(hi))
-        rhs = p.astype(np.complex128)
-        y = np.empty(n, np.complex128)
-        u = np.empty(n, np.complex128)
-        r = np.empty(n, np.complex128)
-        ws = np.empty(n if periodic else 0, np.complex128)
-        vs = np.empty(n if periodic else 0, np.complex128)
-        _solve(True, 2.0 + dz, left, right, periodic, rhs, y, u, r, ws, vs)   # p (zI + P)^-1
-        _solve(False, dz, left, right, periodic, y, rhs, u, r, ws, vs)        # ... (zI - P)^-1
+        for s in range(n):
+            rhs[s] = p[s]
+        _solve(-1.0, 2.0 + dz, left, right, periodic, rhs, y, u, r, ws, vs)  # p (zI + P)^-1
+        _solve(1.0, dz, left, right, periodic, y, rhs, u, r, ws, vs)         # ... (zI - P)^-1
         weight = np.exp((half_steps + 1) * w) * dw * complex(0.0, -2.0 / TALBOT_NODES)
         for s in range(n):
             acc[k, s] = (weight * rhs[s]).real
-    for s in prange(n):
-        total = 0.0
-        for k in range(nodes):
-            total += acc[k, s]
-        out[s] = total
 
 
 @njit(cache=True, parallel=True, no_cfunc_wrapper=True)

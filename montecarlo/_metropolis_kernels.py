@@ -1,7 +1,6 @@
 """Kernels of engine "metropolis" (numba, private): the chain sampled step by step."""
 
 import numpy as np
-from numba import njit, prange
 
 from ._chain import acceptance, neighbour
 from ._jit import helper, kernel
@@ -115,22 +114,23 @@ def _block(b, positions, winding, state, thresh, periodic, taps, record, steps_p
             state[i + 3, 0], state[i + 3, 1], state[i + 3, 2], state[i + 3, 3] = d0, d1, d2, d3
 
 
-@njit(cache=True, parallel=True, no_cfunc_wrapper=True)
+@kernel
 def advance(
-    positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy, scale,
-    mean_acc, m2_acc, positions_out,
+    first_block, stop_block, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench,
+    energy, scale, mean_acc, m2_acc, positions_out,
 ):
-    """Advance every walker through ``taps[k]`` taps of ``steps_per_tap`` Metropolis
-    steps for each segment k (each tap followed by a zero-temperature descent when
-    ``quench`` is True; it is True or None, not False: numba prunes the branches on a
-    None argument, so a run without quench compiles no quench code).
+    """Advance the walkers of blocks ``first_block`` to ``stop_block - 1`` (``BLOCK``
+    walkers each; ``_sampling.in_blocks`` gives each thread a range) through ``taps[k]``
+    taps of ``steps_per_tap`` Metropolis steps for each segment k (each tap followed by a
+    zero-temperature descent when ``quench`` is True; it is True or None, not False: numba
+    prunes the branches on a None argument, so a run without quench compiles no quench
+    code).
 
     After segment k, if ``record[k] >= 0`` the walker's energy (divided by ``scale``,
     a power of two) enters the Welford accumulators ``mean_acc[b, record[k]]`` and
     ``m2_acc[b, record[k]]`` of its block b, in walker order, and its unwrapped
     position is written to ``positions_out[record[k], i]`` when ``positions_out``
-    has rows. Nothing is written between recorded segments. Walker 0 of the call
-    must start a block (callers chunk walkers in multiples of ``BLOCK``).
+    has rows. Nothing is written between recorded segments.
     ``winding`` counts each periodic walker's net turns around the ring.
 
     Walkers go ``WIDTH`` (4) at a time, with or without quench: their steps are
@@ -140,11 +140,10 @@ def advance(
     once for walls (``periodic`` a constant in each), which lets the reflecting loop
     drop the fold's test; ``periodic`` is True or None (as ``quench``), so a run compiles
     only the loop of its boundary. Each walker's stream and decisions are
-    unchanged. The parallel loop only calls ``_block`` (a small parallel region
-    compiles fast).
+    unchanged. ``_block`` stays a function of its own: written into this loop over
+    blocks it compiled 0.2 s faster but ran about 10 % slower on one thread (side by
+    side, the benchmark's scene).
     """
-    n_blocks = (positions.shape[0] + BLOCK - 1) // BLOCK
-    for b in prange(n_blocks):
-        # b as int64: the prange index is unsigned, and _block would compile twice
-        _block(np.int64(b), positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy,
+    for b in range(first_block, stop_block):
+        _block(b, positions, winding, state, thresh, periodic, taps, record, steps_per_tap, quench, energy,
                scale, mean_acc, m2_acc, positions_out)

@@ -37,14 +37,21 @@ def _mix64(z):
 
 
 @kernel
-def seed_walkers(key, first_walker, state):
-    """Fill ``state[i, :4]`` with the xoshiro256** state of walker ``first_walker + i``
-    (serial: O(walkers), far below one step of the run)."""
+def seed_walkers(key, first_walker, state, n_sites, sites):
+    """Fill ``state[i, :4]`` with the xoshiro256** state of walker ``first_walker + i``.
+    When ``sites`` has an entry per walker (a uniform start; else it is empty), each
+    walker's first draw then picks its start site uniformly: ``floor(u * n_sites)``.
+    Serial: O(walkers), far below one step of the run. (One kernel for both: each kernel
+    costs its own cold compile.)"""
     for i in range(state.shape[0]):
         z = key[0] ^ _mix64(np.uint64(first_walker + i) + key[1])
         for j in range(4):
             z += GOLDEN
             state[i, j] = _mix64(z)
+        if sites.size > 0:
+            r, state[i, 0], state[i, 1], state[i, 2], state[i, 3] = next_draw(
+                state[i, 0], state[i, 1], state[i, 2], state[i, 3])
+            sites[i] = min(np.int64((r >> S11) * TWO_M53 * n_sites), n_sites - 1)
 
 
 @njit(cache=True, inline="always")
@@ -60,13 +67,3 @@ def next_draw(s0, s1, s2, s3):
     s2 ^= t
     s3 = (s3 << _S45) | (s3 >> _S19)
     return result, s0, s1, s2, s3
-
-
-@kernel
-def draw_uniform_sites(state, n_sites, sites):
-    """Each walker's first draw picks its start site uniformly: floor(u * n_sites)."""
-    for i in range(state.shape[0]):
-        r, s0, s1, s2, s3 = next_draw(state[i, 0], state[i, 1], state[i, 2], state[i, 3])
-        site = np.int64((r >> S11) * TWO_M53 * n_sites)
-        sites[i] = min(site, n_sites - 1)
-        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3

@@ -2,18 +2,19 @@
 holding times, without simulating rejected proposals."""
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ._chain import acceptance, neighbour
 from ._jit import helper, kernel
 from ._random import ONE, S11, TWO_M53, next_draw
 from ._sampling_kernels import BLOCK, fold, quench_walker, record_sample
 
-_TWO, _S63 = np.uint64(2), np.uint64(63)
+_TWO, _THREE, _S63 = np.uint64(2), np.uint64(3), np.uint64(63)
 
 
 #: The waits read from a site's table row (its last three words: ``_wait`` reads c_1, c_2, c_3);
-#: a longer one is computed with a ``log``.
+#: a longer one is computed with a ``log``. A row is 4 words, so the kernel finds row x of the
+#: flattened table at ``x << 2`` (a shift where a 2-d index multiplies by the row stride).
 SHORT_WAITS = 3
 #: Half-width (in draw bits k) of the band around each wait boundary where the row
 #: defers to the ``log``: the computed boundary lies within 3 of its estimate (see
@@ -71,76 +72,65 @@ def tables(energy, temperature, periodic, log_stay, table):
             table[x, 1] = STUCK
 
 
-@kernel  # not a helper: tests/test_stress.py calls it from Python
-def _wait(k, x, log_stay, table):
-    """The holding time (steps) of draw bits k at site x: from the table row when shorter
-    than ``SHORT_WAITS + 1`` steps and clear of the bands (the common case when most
-    proposals are accepted), else from the ``log``. Unsigned ``k - c_j`` wraps for
-    k < c_j, so one comparison tells whether k is in band j."""
-    c1, c2 = table[x, 1], table[x, 2]
-    if k < table[x, SHORT_WAITS] and k - c1 >= _BAND and k - c2 >= _BAND:
+@njit(cache=True, inline="always")
+def _wait(k, c1, c2, c3, ls):
+    """The holding time (steps) of draw bits k at a site with row ``(c1, c2, c3)`` and
+    ``log_stay`` ls: from the row when shorter than ``SHORT_WAITS + 1`` steps and clear of
+    the bands (the common case when most proposals are accepted), else from the ``log``.
+    Unsigned ``k - c_j`` wraps for k < c_j, so one comparison tells whether k is in band j.
+    Scalars only, as every function the event loop calls: an array argument costs two
+    reference-count calls per event (measured: the loop ran 1.3x slower)."""
+    if k < c3 and k - c1 >= _BAND and k - c2 >= _BAND:
         return 1.0 + np.float64(k >= c1) + np.float64(k >= c2)
-    return 1.0 + _extra_steps(k, log_stay[x])
+    return 1.0 + _extra_steps(k, ls)
+
+
+@njit(cache=True, inline="always")
+def _next_wait(s0, s1, s2, s3, c1, c2, c3, ls):
+    """The wait drawn at a site with row ``(c1, c2, c3)`` and ``log_stay`` ls; inf at a site
+    the walker never leaves (``c1 = STUCK``: no draw)."""
+    if c1 == STUCK:
+        return np.inf, s0, s1, s2, s3
+    r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
+    return _wait(r >> S11, c1, c2, c3, ls), s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
+def _move(x, wind, w, left, s0, s1, s2, s3, right_below, periodic, n_sites):
+    """The move ending the wait ``w`` (within the ``left`` steps) of a walker at x, to the
+    right iff the draw is below ``right_below`` (the row's first word)."""
+    left -= w
+    r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
+    right = ((r >> S11) - right_below) >> _S63  # 1 iff below: branch-free (see metropolis)
+    x += _TWO * right - ONE
+    if periodic and x >= n_sites:
+        x, wind = fold(x, wind, n_sites)
+    return x, wind, left, s0, s1, s2, s3
 
 
 @helper
-def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, table, periodic, n_sites):
+def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, rows, periodic, n_sites):
     """Run one walker through ``steps`` steps of the chain by holding times (see
-    ``advance``). A walker that never moves (``c_1 = STUCK``) draws no holding time."""
+    ``advance``); ``rows`` is the table flattened (row x at ``x << 2``)."""
     left = np.float64(steps)  # steps still to run
-    if w < 0.0:
-        if table[x, 1] == STUCK:
-            return x, wind, np.inf, s0, s1, s2, s3
-        r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
-        w = _wait(r >> S11, x, log_stay, table)
-    while w <= left:
-        left -= w
-        r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
-        right = ((r >> S11) - table[x, 0]) >> _S63  # 1 iff below: branch-free (see metropolis)
-        x += _TWO * right - ONE
-        if periodic and x >= n_sites:
-            x, wind = fold(x, wind, n_sites)
-        if table[x, 1] == STUCK:
-            return x, wind, np.inf, s0, s1, s2, s3
-        r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
-        w = _wait(r >> S11, x, log_stay, table)
-    return x, wind, w - left, s0, s1, s2, s3
+    ring = periodic is not None
+    while True:
+        if w < 0.0:  # draw the wait at x (one call site: half the code to compile)
+            r = x << _TWO
+            w, s0, s1, s2, s3 = _next_wait(s0, s1, s2, s3, rows[r + ONE], rows[r + _TWO], rows[r + _THREE], log_stay[x])
+        if w > left:
+            return x, wind, w - left, s0, s1, s2, s3
+        x, wind, left, s0, s1, s2, s3 = _move(x, wind, w, left, s0, s1, s2, s3, rows[x << _TWO], ring, n_sites)
+        w = -1.0
 
 
-@helper
-def _block(b, positions, winding, state, wait, log_stay, table, periodic, taps, record, steps_per_tap,
-           quench, energy, scale, mean_acc, m2_acc, positions_out):
-    """The walkers of block b, one after the other."""
-    n_sites = np.uint64(energy.size)
-    first = b * BLOCK
-    for i in range(first, min(first + BLOCK, positions.shape[0])):
-        x, wind, w = np.uint64(positions[i]), winding[i], wait[i]
-        s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-        for k in range(taps.size):
-            if quench is not None:
-                for _ in range(taps[k]):
-                    x, wind, w, s0, s1, s2, s3 = _run(
-                        x, wind, w, s0, s1, s2, s3, steps_per_tap, log_stay, table, periodic, n_sites)
-                    x, wind, s0, s1, s2, s3 = quench_walker(x, wind, s0, s1, s2, s3, energy, periodic)
-                    w = -1.0
-            else:
-                x, wind, w, s0, s1, s2, s3 = _run(
-                    x, wind, w, s0, s1, s2, s3, taps[k] * steps_per_tap, log_stay, table, periodic, n_sites)
-            j = record[k]
-            if j >= 0:
-                record_sample(x, wind, b, j, i - first + 1, energy, n_sites, scale, mean_acc, m2_acc,
-                              positions_out, i)
-        positions[i], winding[i], wait[i] = np.int64(x), wind, w
-        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
-
-
-@njit(cache=True, parallel=True, no_cfunc_wrapper=True)
+@kernel
 def advance(
-    positions, winding, state, wait, log_stay, table, periodic, taps, record, steps_per_tap, quench,
-    energy, scale, mean_acc, m2_acc, positions_out,
+    first_block, stop_block, positions, winding, state, wait, log_stay, table, periodic, taps, record,
+    steps_per_tap, quench, energy, scale, mean_acc, m2_acc, positions_out,
 ):
-    """Advance every walker through ``taps[k]`` taps per segment without simulating
-    rejected proposals.
+    """Advance the walkers of blocks ``first_block`` to ``stop_block - 1`` through ``taps[k]``
+    taps per segment without simulating rejected proposals.
 
     ``wait[i]`` is the number of steps until walker i next moves (1 = at the next
     step), drawn as ``1 + floor(log(U) / log_stay[x])`` with ``U = 1 - u`` in (0, 1]:
@@ -151,15 +141,34 @@ def advance(
     stage never changes the result; a negative wait means "draw a new one" (set at a
     stage boundary and after a quench, where the memoryless law makes a redraw
     exact). The move then goes right iff ``u' < p_right / (p_left + p_right)``.
-    Recording and quench (True or None) are as in ``_metropolis_kernels.advance``.
+    Recording, quench and ``periodic`` (each True or None) are as in
+    ``_metropolis_kernels.advance``; ``table`` is flattened (see ``SHORT_WAITS``).
 
-    Walkers go one at a time: interleaving four (each taking its next event in turn)
-    measured 0.6x of this, two 0.15x (each walker's loop runs a different number of
-    events, and the per-walker branches leave nothing to overlap). The parallel loop only
-    calls ``_block`` (a small parallel region compiles fast).
+    Walkers go one at a time: interleaving two (both taking events until either ends its
+    segment) measured the same speed as this loop (``benchmarks/throughput.py`` scene, side
+    by side: 1.43x and 1.40x the kernel before the shift and the pruning). With no array
+    argument in the loop, an event is about 20 cycles of instructions (two draws, the row's
+    tests), not a chain of latencies that interleaving would overlap. One function over the
+    blocks, with ``_run`` its only helper: a per-block helper, which numba optimises once
+    more inside its caller, cost 0.5 s more cold compile at the same speed.
     """
-    n_blocks = (positions.shape[0] + BLOCK - 1) // BLOCK
-    for b in prange(n_blocks):
-        # b as int64: the prange index is unsigned, and _block would compile twice
-        _block(np.int64(b), positions, winding, state, wait, log_stay, table, periodic, taps, record,
-               steps_per_tap, quench, energy, scale, mean_acc, m2_acc, positions_out)
+    n_sites = np.uint64(energy.size)
+    for b in range(first_block, stop_block):
+        first = b * BLOCK
+        for i in range(first, min(first + BLOCK, positions.shape[0])):
+            x, wind, w = np.uint64(positions[i]), winding[i], wait[i]
+            s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+            for k in range(taps.size):
+                runs, steps = (taps[k], steps_per_tap) if quench is not None else (1, taps[k] * steps_per_tap)
+                for _ in range(runs):
+                    x, wind, w, s0, s1, s2, s3 = _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, table, periodic,
+                                                      n_sites)
+                    if quench is not None:
+                        x, wind, s0, s1, s2, s3 = quench_walker(x, wind, s0, s1, s2, s3, energy, periodic is not None)
+                        w = -1.0
+                j = record[k]
+                if j >= 0:
+                    record_sample(x, wind, b, j, i - first + 1, energy, n_sites, scale, mean_acc, m2_acc,
+                                  positions_out, i)
+            positions[i], winding[i], wait[i] = np.int64(x), wind, w
+            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3

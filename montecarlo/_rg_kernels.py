@@ -5,7 +5,17 @@ import numpy as np
 from numba import njit
 
 from ._chain import neighbour
-from ._jit import kernel
+from ._jit import helper, kernel
+
+
+@helper
+def _identity(n):
+    """``np.arange(n)`` (int64), written out: numba's ``arange``, ``zeros`` and ``ones`` each
+    cost their own cold compile (about 0.6 s together), ``empty`` is compiled anyway."""
+    out = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        out[i] = i
+    return out
 
 
 @kernel
@@ -78,13 +88,17 @@ def decimate_ring(energy, ext, periodic):
     """
     n = energy.size
     k_total = ext.size
-    prev = np.arange(-1, k_total - 1)
-    nxt = np.arange(1, k_total + 1)
+    prev, nxt = _identity(k_total), _identity(k_total)
+    for k in range(k_total):
+        prev[k] -= 1
+        nxt[k] += 1
     nxt[k_total - 1] = -1
     if periodic:
         prev[0] = k_total - 1
         nxt[k_total - 1] = 0
-    alive = np.ones(k_total, dtype=np.bool_)
+    alive = np.empty(k_total, dtype=np.bool_)
+    for k in range(k_total):
+        alive[k] = True
     cap = 2 * k_total + 2
     hf, hk, hn = np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
     size = 0
@@ -186,7 +200,7 @@ def join_line(ext, order, rmin, rmax):
     """Sites of the removed extrema in decimation ``order``, and where each removed
     minimum goes: the bottom, at that moment, of the valley beyond its maximum (the
     root of the original neighbour there among the minima already removed)."""
-    parent = np.arange(ext.size)
+    parent = _identity(ext.size)
     removed = np.empty(order.size, dtype=np.int64)
     removed_max = np.empty(order.size, dtype=np.int64)
     into = np.empty(order.size, dtype=np.int64)
@@ -213,8 +227,10 @@ def bottoms(n_sites, gamma, removed, into, shift, basins, sample_gammas, out):
     a sample's scale are applied as unions (minimum -> the one it joins, with the
     displacement as weight); each walker's bottom is then its root.
     """
-    parent = np.arange(n_sites)
-    offset = np.zeros(n_sites, dtype=np.int64)
+    parent = _identity(n_sites)
+    offset = np.empty(n_sites, dtype=np.int64)
+    for x in range(n_sites):
+        offset[x] = 0
     done = 0
     for j in range(sample_gammas.size):
         while done < gamma.size and gamma[done] < sample_gammas[j]:

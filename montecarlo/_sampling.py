@@ -11,12 +11,20 @@ from . import rg
 from ._engine import (POSITION_OBSERVABLES, VALLEY_OBSERVABLES, Engine, decimation_memory, energy_observables,
                       initial_state, keeps_positions, position_memory, position_observables)
 from ._sampling_kernels import BLOCK
+from ._threads import in_threads
 from .results import merge_blocks
 from .schedules import kernel_calls, segments
 
 #: Walker-steps per kernel call: about 0.1 s of work, so progress moves and an
 #: interrupt is answered between calls. Splitting never changes the result.
 CHUNK_WALKER_STEPS = 2 * 10**7
+
+
+def in_blocks(kernel, walkers: int, *args) -> None:
+    """``kernel(first_block, stop_block, *args)`` over the ``BLOCK``-walker blocks of
+    ``walkers``, in threads (``_threads.in_threads``): a block's walkers and accumulators
+    are its own."""
+    in_threads(kernel, -(-walkers // BLOCK), *args)
 
 
 def walker_steps(scene) -> int:

@@ -126,6 +126,7 @@ from landscape import Landscape
 
 from . import _exact_kernels as kernels
 from ._engine import Engine, energy_observables
+from ._threads import in_threads
 from .rg import DEFAULT_LOG_T0, scale, valley_means
 from .schedules import segments
 
@@ -209,7 +210,12 @@ def _steps(p, left, right, periodic, steps):
         if steps % 2:
             kernels.step_distribution(p, left, right, periodic, 1, out)
             p = out.copy()
-        kernels.contour_distribution(p, left, right, periodic, steps // 2, out)
+        terms = np.empty((kernels.TALBOT_NODES // 2, p.size))
+        in_threads(kernels.contour_nodes, terms.shape[0], p, left, right, True if periodic else None, steps // 2,
+                   terms)
+        out[:] = 0.0
+        for term in terms:  # in node order, whatever the threads
+            out += term
         np.maximum(out, 0.0, out=out)  # rounding-level negatives (see the module docs)
     return out
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _metropolis_kernels as kernels
-from ._sampling import Sampler, quenched_walker_taps, walker_steps
+from ._sampling import Sampler, in_blocks, quenched_walker_taps, walker_steps
 
 __all__ = ["Metropolis", "WALKER_STEPS_PER_SECOND", "QUENCH_STEPS"]
 
@@ -39,8 +39,8 @@ class Metropolis(Sampler):
 
     def advance(self, thresh, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
         # periodic True or None: the kernel compiles only the loop of the boundary (see kernels.advance)
-        kernels.advance(*walkers, thresh, True if periodic else None, taps, record, steps_per_tap, quench, ls.energy,
-                        scale, *acc)
+        in_blocks(kernels.advance, walkers[0].size, *walkers, thresh, True if periodic else None, taps, record,
+                  steps_per_tap, quench, ls.energy, scale, *acc)
 
     def seconds(self, scene, ls):
         return (walker_steps(scene) + QUENCH_STEPS * quenched_walker_taps(scene)) / WALKER_STEPS_PER_SECOND

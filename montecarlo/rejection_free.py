@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _rejection_free_kernels as kernels
-from ._sampling import Sampler, quenched_walker_taps, walker_steps
+from ._sampling import Sampler, in_blocks, quenched_walker_taps, walker_steps
 from .descent import basin_weights, resting_acceptance
 
 __all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
@@ -47,8 +47,9 @@ class RejectionFree(Sampler):
     def advance(self, tables, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
         log_stay, table, wait, _ = tables
         positions, winding, state = walkers
-        kernels.advance(positions, winding, state, wait, log_stay, table, periodic, taps, record,
-                        steps_per_tap, quench, ls.energy, scale, *acc)
+        # the table flattened and periodic True or None: see kernels.advance
+        in_blocks(kernels.advance, positions.size, positions, winding, state, wait, log_stay, table.reshape(-1),
+                  True if periodic else None, taps, record, steps_per_tap, quench, ls.energy, scale, *acc)
 
     def seconds(self, scene, ls):
         moves = resting_acceptance(scene, ls) * walker_steps(scene)

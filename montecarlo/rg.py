@@ -351,7 +351,7 @@ def descend_sites(landscape: Landscape, sites, seed=0) -> np.ndarray:
     a site on a local maximum goes left or right by a draw from ``seed``."""
     positions = np.array(sites, dtype=np.int64)
     state = np.empty((positions.size, 4), dtype=np.uint64)
-    seed_walkers(child_key(as_seed_sequence(seed)), 0, state)
+    seed_walkers(child_key(as_seed_sequence(seed)), 0, state, 0, positions[:0])
     winding = np.zeros(positions.size, dtype=np.int64)
     descend_walkers(positions, winding, state, landscape.energy, landscape.boundary == "periodic")
     return positions + winding * landscape.n_sites

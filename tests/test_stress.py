@@ -62,7 +62,7 @@ def _assert_short_waits_match_the_log(log_stay, table, window=64):
         edges = [int(c) + e for c in table[x, 1:] for e in (0, 2 * kernels.MARGIN)]
         ks = {top - 1} | {k + d for k in edges for d in range(-window, window) if 0 <= k + d < top}
         for k in sorted(ks):
-            wait = kernels._wait(np.uint64(k), x, log_stay, table)
+            wait = kernels._wait(np.uint64(k), table[x, 1], table[x, 2], table[x, 3], log_stay[x])
             with np.errstate(over="ignore"):  # the wait is inf past the float range, as the kernel's
                 expected = 1.0 + np.floor(math.log(1.0 - k * 2.0**-53) / ls)
             assert wait == expected, (x, ls, k)

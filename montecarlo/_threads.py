@@ -1,0 +1,36 @@
+"""Kernels run in Python threads (private): a numba kernel releases the GIL
+(``_jit.kernel``), so contiguous ranges of independent work items run side by side.
+
+The engines split their work this way instead of with a numba parallel loop: the same
+speed (``benchmarks/throughput.py``), and about 1.1 s less cold compile per kernel, which
+a parallel loop spends on lowering its region.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor, wait
+
+import numba
+
+_pool: tuple[int, ThreadPoolExecutor] | None = None  # (the process it belongs to, the pool)
+
+
+def in_threads(kernel, items: int, *args) -> None:
+    """``kernel(first, stop, *args)`` over ``range(items)``, split into one contiguous
+    range per numba thread (``numba.get_num_threads()``), each in its own Python thread.
+    The items must be independent (each writes only its own outputs), so the result does
+    not depend on the threads. The calling thread runs the first range; the call returns
+    when every range is done, and re-raises a thread's error."""
+    global _pool
+    threads = max(1, min(numba.get_num_threads(), items))
+    bounds = [items * t // threads for t in range(threads + 1)]
+    if threads > 1 and (_pool is None or _pool[0] != os.getpid()):  # a forked child has no threads
+        _pool = (os.getpid(), ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS - 1, "montecarlo"))
+    others = [_pool[1].submit(kernel, bounds[t], bounds[t + 1], *args) for t in range(1, threads)]
+    try:
+        kernel(bounds[0], bounds[1], *args)
+    finally:
+        wait(others)  # never leave a thread writing into arrays the caller may free or reuse
+    for future in others:
+        future.result()
