@@ -11,7 +11,7 @@ estimate's reach here; its powers are sparse products in ``montecarlo.exact``.
 """
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ._chain import acceptance, downhill, neighbour, rest_site
 from ._jit import helper, kernel
@@ -205,11 +205,12 @@ def contour_nodes(first, stop, p, left, right, periodic, half_steps, acc):
             acc[k, s] = (weight * rhs[s]).real
 
 
-@njit(cache=True, parallel=True, no_cfunc_wrapper=True)
-def rest_chain_rows(left, right, periodic, steps, via_left, via_right, rest, rest_index, cols, vals):
-    """Rows of the rest chain by direct steps: ``vals[a, :]`` at rest indices ``cols[a, :]``
-    (-1: unused) is the distribution over rest sites, after ``steps`` steps and the
-    descent, of a walker that starts at rest site ``rest[a]``.
+@kernel
+def rest_chain_rows(first_row, stop_row, left, right, periodic, steps, via_left, via_right, rest, rest_index, cols, vals):
+    """Rows a = first_row .. stop_row - 1 of the rest chain by direct steps (rows are independent:
+    threads take ranges of them, ``_threads.in_threads``): ``vals[a, :]`` at rest indices
+    ``cols[a, :]`` (-1: unused) is the distribution over rest sites, after ``steps`` steps
+    and the descent, of a walker that starts at rest site ``rest[a]``.
 
     A walker moves at most ``steps`` sites, so each row is stepped on the window of
     sites within ``steps`` of its start, walled at both ends (a walker reaches an end at
@@ -219,7 +220,7 @@ def rest_chain_rows(left, right, periodic, steps, via_left, via_right, rest, res
     """
     n, n_rest, width = left.size, rest.size, cols.shape[1]
     whole = periodic and 2 * steps + 1 >= n
-    for a in prange(n_rest):
+    for a in range(first_row, stop_row):
         x0 = rest[a]
         if whole:
             first, size = 0, n
@@ -235,14 +236,18 @@ def rest_chain_rows(left, right, periodic, steps, via_left, via_right, rest, res
         if not whole:
             lw[0] = 0.0
             rw[size - 1] = 0.0
-        src, dst = np.zeros(size), np.empty(size)
+        src, dst = np.empty(size), np.empty(size)
+        for i in range(size):  # a loop, not np.zeros: one overload fewer to compile
+            src[i] = 0.0
         src[x0 - first] = 1.0
         for _ in range(steps):
             _step_once(src, dst, lw, rw, whole)
             src, dst = dst, src
         # the descent map is monotone: the row starts at the left end of the first site
         base = rest_index[via_left[first % n]]
-        row = np.zeros(width)
+        row = np.empty(width)
+        for o in range(width):
+            row[o] = 0.0
         for i in range(size):
             x = (first + i) % n
             row[(rest_index[via_left[x]] - base) % n_rest] += 0.5 * src[i]

@@ -244,8 +244,8 @@ class RestChain:
         if steps_per_tap < ROW_DIRECT_STEPS:
             cols = np.empty((n_rest, width), dtype=np.int64)
             vals = np.empty((n_rest, width))
-            kernels.rest_chain_rows(chain.left, chain.right, chain.periodic, steps_per_tap, via_left, via_right,
-                                    self.rest, self.index, cols, vals)
+            in_threads(kernels.rest_chain_rows, n_rest, chain.left, chain.right, chain.periodic, steps_per_tap,
+                       via_left, via_right, self.rest, self.index, cols, vals)
             used = cols >= 0
             rows = np.broadcast_to(np.arange(n_rest)[:, None], cols.shape)[used]
             cols, vals = cols[used], vals[used]
