@@ -39,9 +39,9 @@ ENGINE_CHOICES = ("auto",) + tuple(ENGINES)
 
 #: Acceptance at rest (``resting_acceptance``) below which "auto" samples with holding
 #: times: the measured crossover of the two samplers' wall times on a Sinai landscape
-#: (``benchmarks/throughput.py``, 2 threads: rejection_free 1.18x metropolis at an
-#: acceptance of 0.040, 0.78x at 0.118; log-interpolated, equal near 0.06).
-REJECTION_FREE_BELOW = 0.06
+#: (``benchmarks/throughput.py``, 2 threads: rejection_free 1.69x metropolis at an
+#: acceptance of 0.118, 0.92x at 0.223; log-interpolated, equal near 0.2).
+REJECTION_FREE_BELOW = 0.2
 #: Largest exact propagation (site-updates) "auto" chooses: about 10 s of contour solves
 #: (4e7 site-updates/s measured on 2^20 sites), 2 s of quenched taps.
 EXACT_BUDGET = 4 * 10**8

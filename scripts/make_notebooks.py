@@ -847,7 +847,7 @@ alone, is as cheap as any.
 ## What `engine='auto'` picks, and why
 
 `plan` decides before any work: `'exact'` when only energy, density or occupation are asked (and the
-propagation is affordable), else `'rejection_free'` when the acceptance at rest is below 0.06, else
+propagation is affordable), else `'rejection_free'` when the acceptance at rest is below 0.2, else
 `'metropolis'`; never `'rg'` (asymptotic). It also estimates the run's memory and wall time.
 """),
     code("""
