@@ -105,7 +105,7 @@ class Probe:
 
     def __init__(self, energy, width):
         self.thresh = np.empty(2 * energy.size, dtype=np.uint64)
-        thresholds(energy, TEMPERATURE, False, self.thresh)
+        thresholds(0, energy.size, energy, TEMPERATURE, False, self.thresh)
         self.kernel = make_probe(width)
         self.start = np.random.default_rng(1).integers(0, energy.size, WALKERS)
         self.state = np.empty((WALKERS, 4), dtype=np.uint64)

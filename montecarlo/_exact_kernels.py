@@ -206,7 +206,8 @@ def contour_nodes(first, stop, p, left, right, periodic, half_steps, acc):
 
 
 @kernel
-def rest_chain_rows(first_row, stop_row, left, right, periodic, steps, via_left, via_right, rest, rest_index, cols, vals):
+def rest_chain_rows(first_row, stop_row, left, right, periodic, steps, via_left, via_right, rest, rest_index,
+                    cols, vals):
     """Rows a = first_row .. stop_row - 1 of the rest chain by direct steps (rows are independent:
     threads take ranges of them, ``_threads.in_threads``): ``vals[a, :]`` at rest indices
     ``cols[a, :]`` (-1: unused) is the distribution over rest sites, after ``steps`` steps

@@ -11,12 +11,13 @@ _ONE, _TWO, _S63 = np.uint64(1), np.uint64(2), np.uint64(63)
 
 
 @kernel
-def thresholds(energy, temperature, periodic, thresh):
-    """Acceptance table: ``thresh[2x + d] = ceil(a * 2**53)`` for a move from x to the
-    left (d = 0) or right (d = 1) neighbour with acceptance a (``_chain.acceptance``,
-    0 past a reflecting wall). Built once per temperature stage; serial: O(n_sites)."""
+def thresholds(first, stop, energy, temperature, periodic, thresh):
+    """Acceptance table for the sites x = first .. stop - 1: ``thresh[2x + d] = ceil(a * 2**53)``
+    for a move from x to the left (d = 0) or right (d = 1) neighbour with acceptance a
+    (``_chain.acceptance``, 0 past a reflecting wall). Built once per temperature stage,
+    sites in threads (``_threads.in_threads``): about 5 % of a stage of 2e4 steps."""
     n = energy.size
-    for x in range(n):
+    for x in range(first, stop):
         for d in range(2):
             a = acceptance(energy, x, neighbour(x, d, n, periodic), temperature)
             thresh[2 * x + d] = np.uint64(np.ceil(a * 2.0**53))

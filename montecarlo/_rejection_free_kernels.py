@@ -34,7 +34,7 @@ def _extra_steps(k, ls):
 
 
 @kernel
-def tables(energy, temperature, periodic, log_stay, table):
+def tables(first, stop, energy, temperature, periodic, log_stay, table):
     """Per site x: ``log_stay[x] = log(1 - m)`` with ``m = (a_left + a_right) / 2`` the
     probability of moving in one step (``_chain.acceptance``), and the row
     ``table[x] = (right, c_1, c_2, c_3)``:
@@ -52,9 +52,10 @@ def tables(energy, temperature, periodic, log_stay, table):
     least 37: ``u |log u| <= 1/e``). Other draws take the ``log``. Tested against the
     ``log`` across every band edge (``tests/test_stress.py``). m = 1 (``ls = -inf``):
     every draw waits one step (``c_j = 2**53``); m = 0: ``c_1 = STUCK``. Built once per
-    stage; serial: O(n_sites), three ``expm1`` per site."""
+    stage for the sites x = first .. stop - 1 (sites in threads, ``_threads.in_threads``),
+    three ``expm1`` per site."""
     n = energy.size
-    for x in range(n):
+    for x in range(first, stop):
         a_left = acceptance(energy, x, neighbour(x, 0, n, periodic), temperature)
         a_right = acceptance(energy, x, neighbour(x, 1, n, periodic), temperature)
         total = a_left + a_right

@@ -13,6 +13,7 @@ import numpy as np
 
 from . import _metropolis_kernels as kernels
 from ._sampling import Sampler, in_blocks, quenched_walker_taps, walker_steps
+from ._threads import in_threads
 
 __all__ = ["Metropolis", "WALKER_STEPS_PER_SECOND", "QUENCH_STEPS"]
 
@@ -34,7 +35,7 @@ class Metropolis(Sampler):
         return np.empty(2 * ls.n_sites, dtype=np.uint64)
 
     def stage(self, thresh, ls, temperature, periodic):
-        kernels.thresholds(ls.energy, temperature, periodic, thresh)
+        in_threads(kernels.thresholds, ls.n_sites, ls.energy, temperature, periodic, thresh)
         return 1.0  # every step costs a draw
 
     def advance(self, thresh, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):

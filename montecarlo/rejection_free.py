@@ -12,6 +12,7 @@ import numpy as np
 
 from . import _rejection_free_kernels as kernels
 from ._sampling import Sampler, in_blocks, quenched_walker_taps, walker_steps
+from ._threads import in_threads
 from .descent import basin_weights, resting_acceptance
 
 __all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
@@ -40,7 +41,7 @@ class RejectionFree(Sampler):
 
     def stage(self, tables, ls, temperature, periodic):
         log_stay, table, wait, basins = tables
-        kernels.tables(ls.energy, temperature, periodic, log_stay, table)
+        in_threads(kernels.tables, ls.n_sites, ls.energy, temperature, periodic, log_stay, table)
         wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
         return basins @ -np.expm1(log_stay)  # one draw per move: the acceptance at rest
 

@@ -31,7 +31,7 @@ def test_acceptance_tables_stay_in_range(temperature, boundary):
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # no overflow or invalid-value warning either
             thresh = np.empty(2 * ls.n_sites, dtype=np.uint64)
-            _metropolis_kernels.thresholds(ls.energy, temperature, boundary == "periodic", thresh)
+            _metropolis_kernels.thresholds(0, ls.n_sites, ls.energy, temperature, boundary == "periodic", thresh)
             log_stay, table = _rejection_free_tables(ls, temperature)
         assert thresh.max() <= 2**53  # acceptance = thresh / 2**53 lies in [0, 1]
         assert np.all(log_stay <= 0) and not np.isnan(log_stay).any()  # log(1 - a), a in [0, 1]
@@ -43,7 +43,7 @@ def test_acceptance_tables_stay_in_range(temperature, boundary):
 def _rejection_free_tables(ls, temperature):
     log_stay = np.empty(ls.n_sites)
     table = np.empty((ls.n_sites, 1 + _rejection_free_kernels.SHORT_WAITS), dtype=np.uint64)
-    _rejection_free_kernels.tables(ls.energy, temperature, ls.boundary == "periodic", log_stay, table)
+    _rejection_free_kernels.tables(0, ls.n_sites, ls.energy, temperature, ls.boundary == "periodic", log_stay, table)
     return log_stay, table
 
 
