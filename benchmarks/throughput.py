@@ -54,7 +54,7 @@ import tempfile
 import time
 
 import numba
-from _readme import report
+from _readme import cpu_times, report, steal_share
 from numba import njit
 import numpy as np
 
@@ -263,7 +263,7 @@ def main():
     methods["numpy, tabulated"] = (None, lambda: numpy_tabulated(ls.energy, STEPS // 20, np.random.default_rng(1)))
     steps_of = {name: STEPS // 20 if name.startswith("numpy") else STEPS for name in methods}
     rates = {name: [] for name in methods}
-    load = [os.getloadavg()[0]]
+    load, cpu = [os.getloadavg()[0]], cpu_times()
     for _ in range(args.rounds):
         for name, (_, fn) in methods.items():
             t = time.perf_counter()
@@ -271,6 +271,7 @@ def main():
             elapsed = kernel_time if isinstance(kernel_time, float) else time.perf_counter() - t
             rates[name].append(WALKERS * steps_of[name] / elapsed)
     load.append(os.getloadavg()[0])
+    steal = steal_share(cpu, cpu_times())
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     median = {name: statistics.median(r) for name, r in rates.items()}
     scalar = {t: median[f"probe, scalar kernel, {t} thread{'' if t == 1 else 's'}"] for t in (1, 2)}
@@ -291,8 +292,9 @@ def main():
     lines = [
         f"Sampling-engine throughput: {WALKERS:,} walkers, Sinai landscape of 2^20 sites, T = {TEMPERATURE:g}, "
         f"median of {args.rounds} alternating rounds ({os.cpu_count()} cores, numba {numba.__version__}, "
-        f"numpy {np.__version__}); 1-min load average {load[0]:.2f} before the rounds and {load[1]:.2f} after "
-        "(2 cores shared with other work: with a load above 2 the 2-thread figures fall towards the 1-thread ones). "
+        f"numpy {np.__version__}); 1-min load average {load[0]:.2f} before the rounds and {load[1]:.2f} after, "
+        f"{100 * steal:.0f} % of the CPU time taken by the hypervisor during the rounds (2 cores shared with other "
+        "work: with a load above 2, or CPU time taken, the 2-thread figures fall towards the 1-thread ones). "
         "\"vs probe\" compares with the faster interleaved probe on the same number of threads.",
         "",
         "| method | walker-steps/s | vs numpy, direct | vs numpy, tabulated | vs scalar kernel | vs probe |",
