@@ -13,9 +13,10 @@ same rounds:
   walker-step) and acceptance table, no observables, no chunking; timed on the kernel
   alone, its threads run as the engines run theirs (ranges of walkers in Python threads,
   ``montecarlo._threads.in_threads``; a numba parallel loop in the same process leaves
-  OpenMP threads spinning that slow the engine measured next). Width 1 is the scalar kernel (one walker at a time); widths 4 and 8 advance
-  that many walkers per inner iteration, so their independent dependency chains
-  overlap: the limit the interleaved engine is measured against;
+  OpenMP threads spinning that slow the engine measured next). Width 1 is the scalar
+  kernel (one walker at a time); widths 4 and 8 advance that many walkers per inner
+  iteration, so their independent dependency chains overlap: the limit the interleaved
+  engine is measured against;
 
 - "numpy, direct": what a user writes first: per step, draw directions and
   uniforms, look up both energies, compute exp(-dV/T), accept;

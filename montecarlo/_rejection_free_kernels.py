@@ -80,7 +80,7 @@ def _wait(k, c1, c2, c3, ls):
     the bands (the common case when most proposals are accepted), else from the ``log``.
     Unsigned ``k - c_j`` wraps for k < c_j, so one comparison tells whether k is in band j.
     Scalars only, as every function the event loop calls: an array argument costs two
-    reference-count calls per event (measured: the loop ran 1.3x slower)."""
+    reference-count calls per event (seen in the loop's machine code)."""
     if k < c3 and k - c1 >= _BAND and k - c2 >= _BAND:
         return 1.0 + np.float64(k >= c1) + np.float64(k >= c2)
     return 1.0 + _extra_steps(k, ls)
@@ -116,9 +116,10 @@ def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, rows, periodic, n_sites):
     left = np.float64(steps)  # steps still to run
     ring = periodic is not None
     while True:
-        if w < 0.0:  # draw the wait at x (one call site: half the code to compile)
+        if w < 0.0:  # draw the wait at x (one call site: less code to compile)
             r = x << _TWO
-            w, s0, s1, s2, s3 = _next_wait(s0, s1, s2, s3, rows[r + ONE], rows[r + _TWO], rows[r + _THREE], log_stay[x])
+            w, s0, s1, s2, s3 = _next_wait(s0, s1, s2, s3, rows[r + ONE], rows[r + _TWO], rows[r + _THREE],
+                                           log_stay[x])
         if w > left:
             return x, wind, w - left, s0, s1, s2, s3
         x, wind, left, s0, s1, s2, s3 = _move(x, wind, w, left, s0, s1, s2, s3, rows[x << _TWO], ring, n_sites)
@@ -148,8 +149,9 @@ def advance(
     Walkers go one at a time: interleaving two (both taking events until either ends its
     segment) measured the same speed as this loop (``benchmarks/throughput.py`` scene, side
     by side: 1.43x and 1.40x the kernel before the shift and the pruning). With no array
-    argument in the loop, an event is about 20 cycles of instructions (two draws, the row's
-    tests), not a chain of latencies that interleaving would overlap. One function over the
+    argument in the loop, an event costs about 20 cycles (1.3e8 events/s at 2.6 GHz) of
+    instructions (two draws, the row's tests), not a chain of latencies that interleaving
+    would overlap. One function over the
     blocks, with ``_run`` its only helper: a per-block helper, which numba optimises once
     more inside its caller, cost 0.5 s more cold compile at the same speed.
     """
