@@ -9,11 +9,13 @@ a parallel loop spends on lowering its region.
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
 
 _pool: tuple[int, ThreadPoolExecutor] | None = None  # (the process it belongs to, the pool)
+_pool_lock = threading.Lock()  # two threads calling at once make one pool
 
 
 def in_threads(kernel, items: int, *args) -> None:
@@ -25,8 +27,10 @@ def in_threads(kernel, items: int, *args) -> None:
     global _pool
     threads = max(1, min(numba.get_num_threads(), items))
     bounds = [items * t // threads for t in range(threads + 1)]
-    if threads > 1 and (_pool is None or _pool[0] != os.getpid()):  # a forked child has no threads
-        _pool = (os.getpid(), ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS - 1, "montecarlo"))
+    if threads > 1:
+        with _pool_lock:
+            if _pool is None or _pool[0] != os.getpid():  # a forked child has no threads
+                _pool = (os.getpid(), ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS - 1, "montecarlo"))
     others = [_pool[1].submit(kernel, bounds[t], bounds[t + 1], *args) for t in range(1, threads)]
     try:
         kernel(bounds[0], bounds[1], *args)

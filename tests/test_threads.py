@@ -48,3 +48,20 @@ def test_an_error_in_a_pool_thread_reaches_the_caller_after_every_range_ends():
     finally:
         numba.set_num_threads(old)
     assert done == [(0, 5)]
+
+
+def test_callers_in_several_threads_share_the_pool():
+    # two callers at once (as a threaded Dask worker may run two scenes): each gets all its items
+    counts = [np.zeros(9, dtype=np.int64) for _ in range(2)]
+
+    def call(c):
+        numba.set_num_threads(2)  # numba's thread count is per calling thread
+        in_threads(_mark, c.size, c, [None] * c.size)
+
+    callers = [threading.Thread(target=call, args=(c,)) for c in counts]
+    for t in callers:
+        t.start()
+    for t in callers:
+        t.join()
+    for c in counts:
+        np.testing.assert_array_equal(c, np.ones(9))
