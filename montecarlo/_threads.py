@@ -27,10 +27,12 @@ def in_threads(kernel, items: int, *args) -> None:
     global _pool
     threads = max(1, min(numba.get_num_threads(), items))
     bounds = [items * t // threads for t in range(threads + 1)]
-    if threads > 1:
-        with _pool_lock:
-            if _pool is None or _pool[0] != os.getpid():  # a forked child has no threads
-                _pool = (os.getpid(), ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS - 1, "montecarlo"))
+    if threads == 1:  # no pool to wait on (concurrent.futures.wait costs ~60 us a call)
+        kernel(bounds[0], bounds[1], *args)
+        return
+    with _pool_lock:
+        if _pool is None or _pool[0] != os.getpid():  # a forked child has no threads
+            _pool = (os.getpid(), ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS - 1, "montecarlo"))
     others = [_pool[1].submit(kernel, bounds[t], bounds[t + 1], *args) for t in range(1, threads)]
     try:
         kernel(bounds[0], bounds[1], *args)
