@@ -151,9 +151,9 @@ def advance(
     by side: 1.43x and 1.40x the kernel before the shift and the pruning). With no array
     argument in the loop, an event costs about 20 cycles (1.3e8 events/s at 2.6 GHz) of
     instructions (two draws, the row's tests), not a chain of latencies that interleaving
-    would overlap. One function over the
-    blocks, with ``_run`` its only helper: a per-block helper, which numba optimises once
-    more inside its caller, cost 0.5 s more cold compile at the same speed.
+    would overlap. One function over the blocks, with ``_run`` its only helper: a per-block
+    helper, which numba optimises once more inside its caller, cost 0.5 s more cold compile
+    at the same speed.
     """
     n_sites = np.uint64(energy.size)
     for b in range(first_block, stop_block):

@@ -88,17 +88,15 @@ def decimate_ring(energy, ext, periodic):
     """
     n = energy.size
     k_total = ext.size
-    prev, nxt = _identity(k_total), _identity(k_total)
+    # neighbours in the extrema's order, all alive (loops: see _identity)
+    prev, nxt = np.empty(k_total, dtype=np.int64), np.empty(k_total, dtype=np.int64)
+    alive = np.empty(k_total, dtype=np.bool_)
     for k in range(k_total):
-        prev[k] -= 1
-        nxt[k] += 1
+        prev[k], nxt[k], alive[k] = k - 1, k + 1, True
     nxt[k_total - 1] = -1
     if periodic:
         prev[0] = k_total - 1
         nxt[k_total - 1] = 0
-    alive = np.empty(k_total, dtype=np.bool_)
-    for k in range(k_total):
-        alive[k] = True
     cap = 2 * k_total + 2
     hf, hk, hn = np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
     size = 0

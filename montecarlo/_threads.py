@@ -1,9 +1,12 @@
 """Kernels run in Python threads (private): a numba kernel releases the GIL
 (``_jit.kernel``), so contiguous ranges of independent work items run side by side.
 
-The engines split their work this way instead of with a numba parallel loop: the same
-speed (``benchmarks/throughput.py``), and about 1.1 s less cold compile per kernel, which
-a parallel loop spends on lowering its region.
+The engines split their work this way instead of with a numba parallel loop: about 1.1 s
+less cold compile per kernel, which a parallel loop spends on lowering its region. The
+speed is about the same where a call runs long (the samplers' calls, 20-100 ms); waking
+the pool thread costs about 0.4 ms a call on the 2-core VM this was measured on, where
+OpenMP's spinning threads start at once, which shows on small exact runs (the default
+scene on 2 threads: 0.12 s before, 0.13-0.14 s after).
 """
 
 from __future__ import annotations
