@@ -95,6 +95,12 @@ ADAPTIVE_THREADS = True
 THREAD_SLICE = 250
 THREAD_PROBE = 25
 
+#: Steps run untimed after a change between one thread and several: the first
+#: steps wake the pool's threads (on a virtual machine a core left idle can take
+#: milliseconds to come back) and move the spheres' data between the cores'
+#: caches, which would make every trial of the other choice look slow.
+THREAD_WARM = 10
+
 #: A Verlet-list rebuild costs about this many steps (benchmarks/dem_throughput.py,
 #: N = 2197, phi = 0.70: 3.86 ms against 0.178 ms a step without rebuild on 1
 #: thread, 22 steps; 1.99 ms against 0.109 ms on 2, 18), so a timed slice counts
@@ -105,27 +111,46 @@ THREAD_REBUILD_STEPS = 20
 class _ThreadChoice:
     """One thread or the caller's, chosen by the measured wall time per step.
 
-    The first slice runs on one thread, a short one (:data:`THREAD_PROBE` steps)
-    on the caller's threads; then the faster runs, and the other is tried again
-    after ``wait`` slices (16, doubled each time it loses again, at most 512), so
-    a change of the machine's load is followed.
+    Each is first tried on short slices (:data:`THREAD_PROBE` steps), the
+    caller's threads first (:attr:`KEEP` slices, one after the other: the first
+    steps after the caller's own work wait for the other cores to wake), then
+    one thread once; then the faster runs, and the other is tried again after
+    ``wait`` slices (16, doubled each time it loses again, at most 512), so a
+    change of the machine's load is followed. Each is judged by the least of its
+    last :attr:`KEEP` timings: the system's interruptions only add time, so one
+    interrupted slice does not flip the choice, and a lasting change of the load
+    flips it after :attr:`KEEP` slices. After each change of choice the first
+    :data:`THREAD_WARM` steps run untimed.
     """
 
     FIRST_WAIT = 16
     MAX_WAIT = 512
+    KEEP = 3
 
     def __init__(self):
-        self.per_step = {False: None, True: None}
+        self.per_step = {False: [], True: []}
         self.choice = True
         self.wait = self.FIRST_WAIT
         self.count = 0
+        self.last = None
+        self.planned = None
 
-    def next(self) -> tuple[bool, int]:
-        """Whether the next slice runs parallel, and its most steps."""
-        if self.per_step[False] is None:
-            return False, THREAD_SLICE
-        if self.per_step[True] is None:
+    def next(self) -> tuple[bool, int, bool]:
+        """Whether the next slice runs parallel, its most steps, and whether it is timed."""
+        if self.planned is None:
+            self.planned = self._plan()
+        parallel, steps = self.planned
+        if parallel != self.last:
+            self.last = parallel
+            return parallel, THREAD_WARM, False
+        self.planned = None
+        return parallel, steps, True
+
+    def _plan(self) -> tuple[bool, int]:
+        if len(self.per_step[True]) < self.KEEP:
             return True, THREAD_PROBE
+        if not self.per_step[False]:
+            return False, THREAD_PROBE
         self.count += 1
         if self.count >= self.wait:
             self.count = 0
@@ -134,10 +159,12 @@ class _ThreadChoice:
 
     def record(self, parallel: bool, seconds_per_step: float) -> None:
         """Note the wall time per unit of work of a slice run ``parallel`` or not."""
-        self.per_step[parallel] = seconds_per_step
-        if self.per_step[True] is None or self.per_step[False] is None:
+        times = self.per_step[parallel]
+        times.append(seconds_per_step)
+        del times[:-self.KEEP]
+        if not (self.per_step[True] and self.per_step[False]):
             return
-        best = self.per_step[True] < self.per_step[False]
+        best = min(self.per_step[True]) < min(self.per_step[False])
         if best != self.choice:
             self.choice = best
             self.wait = self.FIRST_WAIT
@@ -458,10 +485,10 @@ class Simulation:
             # slices continue bit for bit: the grouping of steps into kernel calls
             # changes no bit (see _kernels.run_steps)
             if adaptive:
-                par, most = self._threads.next()
+                par, most, timed = self._threads.next()
                 m = min(left, most)
             else:
-                par, m = parallel, left
+                par, m, timed = parallel, left, False
             t0 = _time.perf_counter()
             with _kernel_threads(par):
                 nbr, xi, status, did, nreb = _kernels.run_steps(
@@ -480,7 +507,7 @@ class Simulation:
                 self.parallel_steps += did
             if status != _kernels.STATUS_OK:
                 break
-            if adaptive and m >= THREAD_PROBE:
+            if timed and m >= THREAD_PROBE:
                 self._threads.record(par, wall / (m + THREAD_REBUILD_STEPS * nreb))
             left -= m
         if status == _kernels.STATUS_OK and not (np.einsum("ij,ij->i", self.vel, self.vel).max()
