@@ -107,6 +107,21 @@ def quenched_taps(p, left, right, periodic, steps_per_tap, via_left, via_right, 
 
 
 @helper
+def _cdiv(a, b):
+    """``a / b`` for complex ``b != 0``: the bits of numba's complex division (CPython's
+    algorithm), without its raise for a zero divisor, whose exception path each division
+    would compile."""
+    br, bi = b.real, b.imag
+    if abs(br) >= abs(bi):
+        ratio = bi / br
+        denom = br + bi * ratio
+        return complex((a.real + a.imag * ratio) / denom, (a.imag - a.real * ratio) / denom)
+    ratio = br / bi
+    denom = br * ratio + bi
+    return complex((a.real * ratio + a.imag) / denom, (a.imag * ratio - a.real) / denom)
+
+
+@helper
 def _solve_generator(dz, left, right, rhs, x, u, r):
     """Solve ``x (dz I + G) = rhs`` for the chain without the bond (n-1, 0) (Thomas).
 
@@ -119,12 +134,12 @@ def _solve_generator(dz, left, right, rhs, x, u, r):
     u[0] = g + (right[0] if n > 1 else 0.0)
     r[0] = rhs[0]
     for y in range(1, n):
-        g = dz + left[y] * g / u[y - 1]
+        g = dz + _cdiv(left[y] * g, u[y - 1])
         u[y] = g + (right[y] if y < n - 1 else 0.0)
-        r[y] = rhs[y] + right[y - 1] * r[y - 1] / u[y - 1]
-    x[n - 1] = r[n - 1] / u[n - 1]
+        r[y] = rhs[y] + _cdiv(right[y - 1] * r[y - 1], u[y - 1])
+    x[n - 1] = _cdiv(r[n - 1], u[n - 1])
     for y in range(n - 1, 0, -1):
-        x[y - 1] = (r[y - 1] + left[y] * x[y]) / u[y - 1]
+        x[y - 1] = _cdiv(r[y - 1] + left[y] * x[y], u[y - 1])
 
 
 @helper
@@ -138,11 +153,11 @@ def _solve_shifted(c, left, right, rhs, x, u, r):
             u[0] = d
             r[0] = rhs[0]
         else:
-            u[y] = d - left[y] * right[y - 1] / u[y - 1]
-            r[y] = rhs[y] - right[y - 1] * r[y - 1] / u[y - 1]
-    x[n - 1] = r[n - 1] / u[n - 1]
+            u[y] = d - _cdiv(complex(left[y] * right[y - 1], 0.0), u[y - 1])
+            r[y] = rhs[y] - _cdiv(right[y - 1] * r[y - 1], u[y - 1])
+    x[n - 1] = _cdiv(r[n - 1], u[n - 1])
     for y in range(n - 1, 0, -1):
-        x[y - 1] = (r[y - 1] - left[y] * x[y]) / u[y - 1]
+        x[y - 1] = _cdiv(r[y - 1] - left[y] * x[y], u[y - 1])
 
 
 @helper
@@ -168,7 +183,7 @@ def _solve(sign, c, left, right, periodic, rhs, x, u, r, w, v):
         _solve_generator(c, left, right, v, w, u, r)
     xu = left[0] * x[0] - right[n - 1] * x[n - 1]
     wu = left[0] * w[0] - right[n - 1] * w[n - 1]
-    f = sign * xu / (1.0 + sign * wu)
+    f = _cdiv(sign * xu, 1.0 + sign * wu)
     for i in range(n):
         x[i] -= f * w[i]
 
