@@ -4,37 +4,7 @@ Le Doussal and Monthus, and the valley bottoms it gives."""
 import numpy as np
 from numba import njit
 
-from ._chain import neighbour
-from ._jit import helper, kernel
-
-
-@helper
-def _identity(n):
-    """``np.arange(n)`` (int64), written out: numba's ``arange``, ``zeros`` and ``ones`` each
-    cost their own cold compile (about 0.6 s together), ``empty`` is compiled anyway."""
-    out = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        out[i] = i
-    return out
-
-
-@kernel
-def extrema(energy, periodic):
-    """Sites of the strict local extrema, in order; they alternate min/max. With
-    reflecting walls an end site that is a maximum is left out (the wall is an
-    infinite barrier), so the sequence starts and ends with a minimum."""
-    n = energy.size
-    out = np.empty(n, dtype=np.int64)
-    m = 0
-    for x in range(n):
-        y_left, y_right = neighbour(x, 0, n, periodic), neighbour(x, 1, n, periodic)
-        left = energy[y_left] if y_left >= 0 else np.inf
-        right = energy[y_right] if y_right >= 0 else np.inf
-        v = energy[x]
-        if (v < left and v < right) or (v > left and v > right):
-            out[m] = x
-            m += 1
-    return out[:m]
+from ._jit import kernel
 
 
 @njit(cache=True, inline="always")
@@ -74,7 +44,7 @@ def _heap_pop(hf, hk, hn, size):
 
 @kernel
 def decimate_ring(energy, ext, periodic):
-    """Decimate the extrema ``ext`` (from ``extrema``) in order of increasing barrier.
+    """Decimate the extrema ``ext`` (from ``rg._extrema``) in order of increasing barrier.
 
     Repeatedly the smallest barrier Gamma = |V(e_k+1) - V(e_k)| is removed with both
     its extrema (a min-heap; stale entries are skipped): the removed minimum's
@@ -88,7 +58,7 @@ def decimate_ring(energy, ext, periodic):
     """
     n = energy.size
     k_total = ext.size
-    # neighbours in the extrema's order, all alive (loops: see _identity)
+    # neighbours in the extrema's order, all alive (loops: see join_line)
     prev, nxt = np.empty(k_total, dtype=np.int64), np.empty(k_total, dtype=np.int64)
     alive = np.empty(k_total, dtype=np.bool_)
     for k in range(k_total):
@@ -198,7 +168,11 @@ def join_line(ext, order, rmin, rmax):
     """Sites of the removed extrema in decimation ``order``, and where each removed
     minimum goes: the bottom, at that moment, of the valley beyond its maximum (the
     root of the original neighbour there among the minima already removed)."""
-    parent = _identity(ext.size)
+    # loops, not np.arange: numba's arange, zeros and ones each cost their own cold
+    # compile (about 0.6 s together); np.empty is compiled anyway
+    parent = np.empty(ext.size, dtype=np.int64)
+    for k in range(ext.size):
+        parent[k] = k
     removed = np.empty(order.size, dtype=np.int64)
     removed_max = np.empty(order.size, dtype=np.int64)
     into = np.empty(order.size, dtype=np.int64)
@@ -217,17 +191,19 @@ def join_line(ext, order, rmin, rmax):
 
 
 @kernel
-def bottoms(n_sites, gamma, removed, into, shift, basins, sample_gammas, out):
+def bottoms(n_sites, gamma, removed, into, shift, basins, sites, sample_gammas, out):
     """Valley bottoms of walkers at every sample scale, as unwrapped positions.
 
     ``basins`` are the walkers' unwrapped positions at their starting minimum (the
-    zero-temperature basin); ``sample_gammas`` increase. Decimations with Gamma below
+    zero-temperature basin), ``sites`` the same modulo ``n_sites`` (taken in numpy: an
+    integer ``%`` compiles a zero-division check); ``sample_gammas`` increase. Decimations with Gamma below
     a sample's scale are applied as unions (minimum -> the one it joins, with the
     displacement as weight); each walker's bottom is then its root.
     """
-    parent = _identity(n_sites)
+    parent = np.empty(n_sites, dtype=np.int64)
     offset = np.empty(n_sites, dtype=np.int64)
     for x in range(n_sites):
+        parent[x] = x
         offset[x] = 0
     done = 0
     for j in range(sample_gammas.size):
@@ -236,7 +212,7 @@ def bottoms(n_sites, gamma, removed, into, shift, basins, sample_gammas, out):
             offset[removed[done]] = shift[done]
             done += 1
         for w in range(basins.size):
-            site = basins[w] % n_sites
+            site = sites[w]
             # find the root, summing displacements, then compress the path
             root, total = site, 0
             while parent[root] != root:

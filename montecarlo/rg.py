@@ -88,6 +88,23 @@ def _check(landscape: Landscape):
         raise ValueError(f"the RG needs no equal neighbouring energies; {flat}")
 
 
+def _extrema(energy: np.ndarray, periodic: bool) -> np.ndarray:
+    """Sites of the strict local extrema of ``energy``, in order; they alternate min/max.
+    With reflecting walls an end site that is a maximum is left out (the wall is an
+    infinite barrier), so the sequence starts and ends with a minimum. (numpy, not a
+    kernel: a few milliseconds on 2^20 sites, and no cold compile.)
+
+    >>> _extrema(np.array([3.0, 1.0, 2.0, 0.0, 4.0]), periodic=False)
+    array([1, 2, 3])
+    """
+    if periodic:
+        left, right = np.roll(energy, 1), np.roll(energy, -1)
+    else:
+        wall = np.array([np.inf])
+        left, right = np.concatenate((wall, energy[:-1])), np.concatenate((energy[1:], wall))
+    return np.flatnonzero(((energy < left) & (energy < right)) | ((energy > left) & (energy > right)))
+
+
 def decimate(landscape: Landscape) -> Decimation:
     """Run the decimation of ``landscape`` to the end (one minimum left).
 
@@ -98,7 +115,7 @@ def decimate(landscape: Landscape) -> Decimation:
     """
     _check(landscape)
     periodic = landscape.boundary == "periodic"
-    ext = kernels.extrema(landscape.energy, periodic)
+    ext = _extrema(landscape.energy, periodic)
     if periodic:  # a ring has no wall to start a pass from: the min-heap in global order
         gamma, rmin, rmax, into, shift = kernels.decimate_ring(landscape.energy, ext, periodic)
     else:  # one pass, then the global order (a sort) and the joins (~5x faster)
@@ -124,7 +141,7 @@ def valley_bottoms(decimation: Decimation, basins, gammas) -> np.ndarray:
     gammas = np.asarray(gammas, dtype=np.float64)
     out = np.empty((gammas.size, basins.size), dtype=np.int64)
     kernels.bottoms(decimation.n_sites, decimation.gamma, decimation.removed_min, decimation.into,
-                        decimation.shift, basins, gammas, out)
+                        decimation.shift, basins, basins % decimation.n_sites, gammas, out)
     return out
 
 

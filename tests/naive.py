@@ -206,6 +206,13 @@ def _neighbour_energies(energy, periodic):
     return neighbours
 
 
+def rg_extrema(energy, boundary):
+    """Sites lower or higher than all their neighbours (a wall is no neighbour), in order."""
+    neighbours = _neighbour_energies(energy, boundary == "periodic")
+    return [x for x in range(len(energy))
+            if (energy[x] < min(neighbours(x))) or (energy[x] > max(neighbours(x)))]
+
+
 def rg_decimation(energy, boundary):
     """The Fisher-Le Doussal-Monthus decimation by brute force: find the smallest
     barrier by scanning every bond, remove its two extrema, repeat.
@@ -215,9 +222,7 @@ def rg_decimation(energy, boundary):
     """
     n = len(energy)
     periodic = boundary == "periodic"
-    neighbours = _neighbour_energies(energy, periodic)
-
-    sites = [x for x in range(n) if (energy[x] < min(neighbours(x))) or (energy[x] > max(neighbours(x)))]
+    sites = rg_extrema(energy, boundary)
     order = list(range(len(sites)))  # each extremum's index in the original sequence (for ties)
     stop = 2 if periodic else 1
     out = []

@@ -18,6 +18,15 @@ LATTICE_SHIFT = 2 * 0.5826
 
 @pytest.mark.parametrize("increments", ["gaussian", "binary"])  # binary: many equal barriers (tie order)
 @pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+@pytest.mark.parametrize("n_sites", [2, 3, 5, 300])
+def test_extrema_match_brute_force(boundary, n_sites, increments):
+    for seed in range(4):
+        ls = landscape.sinai(n_sites, boundary=boundary, seed=seed, increments=increments)
+        assert rg._extrema(ls.energy, boundary == "periodic").tolist() == naive.rg_extrema(ls.energy, boundary)
+
+
+@pytest.mark.parametrize("increments", ["gaussian", "binary"])
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
 @pytest.mark.parametrize("seed", range(4))
 def test_decimation_matches_brute_force(boundary, seed, increments):
     ls = landscape.sinai(300, boundary=boundary, seed=seed, increments=increments)
