@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import subprocess
 import sys
 import time
@@ -38,6 +37,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from _readme import cpu_times, steal_share, write_table
 from numba import njit, prange
 
 import dem_link
@@ -186,7 +186,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n-spheres", type=int, default=2197)
     ap.add_argument("--steps", type=int, default=4000)
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--readme", action="store_true", help="also write the table into README.md")
     ap.add_argument("--passive", action="store_true",
                     help="also run the whole-run table with OMP_WAIT_POLICY=passive (a subprocess)")
@@ -194,8 +194,9 @@ def main():
     args = ap.parse_args()
     st = states(args.n_spheres)
     maxt = min(2, numba.config.NUMBA_NUM_THREADS)
-    load0 = _load()
+    load0, cpu0 = _load(), cpu_times()
     rows = throughput(st, args.steps, args.rounds, maxt)
+    steal = steal_share(cpu0, cpu_times())
     if args.rows_only:
         for line in _row_lines(rows):
             print(line)
@@ -205,7 +206,8 @@ def main():
              f"numba {numba.__version__} ({numba.threading_layer()} threads, OMP_WAIT_POLICY="
              f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}), "
              f"{numba.config.NUMBA_NUM_THREADS} cores visible, 1 and {maxt} threads alternating, "
-             f"best of {args.rounds} rounds; 1-min load average {load0:.2f} at the start "
+             f"best of {args.rounds} rounds; 1-min load average {load0:.2f} at the start, "
+             f"{100 * steal:.0f} % of the CPU time taken by the hypervisor meanwhile "
              f"(2 cores shared with other work: at a load above 2 a parallel region waits "
              f"for a thread the system took away, and the forced-parallel figures collapse)", "",
              "| phi | threads | steps on 2 threads | particle-steps/s | speed-up | list pairs/particle "
@@ -256,14 +258,7 @@ def main():
     print(text)
     (Path(__file__).parent / "dem_throughput.md").write_text(text + "\n")
     if args.readme:
-        readme = Path(__file__).parent.parent / "README.md"
-        s = readme.read_text()
-        new, n = re.subn(r"(<!-- dem_throughput:start -->\n).*?(\n<!-- dem_throughput:end -->)",
-                         lambda m: m.group(1) + table + m.group(2), s, flags=re.S)
-        if n != 1:
-            raise SystemExit("README.md has no dem_throughput markers")
-        readme.write_text(new)
-
+        write_table("dem_throughput", table)
 
 if __name__ == "__main__":
     main()
