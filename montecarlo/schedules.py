@@ -100,22 +100,45 @@ def segments(scene):
 def kernel_calls(taps, record, stage, walkers: int, per_call: int):
     """One stage's segments cut into kernel calls of at most ``per_call`` walker-steps
     (at least one step), so every call is short whatever the stage's length: yields
-    ``(taps, record, steps_per_tap, quench)``, recording only at a segment's end.
+    ``(taps, record, steps_per_tap, quench)`` with lists ``taps`` and ``record`` (the
+    call's segments, recording only at a segment's end).
 
     Without a quench a tap is nothing but steps, so segments are cut at any step (as
     taps of one step); with a quench whole taps go together, and a tap longer than a
-    call runs its steps in pieces with the quench after the last. Each walker's draws
-    come in the same order however the calls are cut, so results never change.
+    call runs its steps in pieces with the quench after the last. Consecutive short
+    pieces of the same kind share a call (the early samples of a log-spaced schedule
+    are a few steps apart: one call each would pay a call's fixed cost, about 0.4 ms
+    on 2 threads, for a few steps). Each walker's draws come in the same order however
+    the calls are cut, so results never change.
 
     >>> from montecarlo import Stage
     >>> list(kernel_calls([5], [0], Stage(1.0, 5, 4, quench=True), walkers=10, per_call=100))
-    [(2, -1, 4, True), (2, -1, 4, True), (1, 0, 4, True)]
+    [([2], [-1], 4, True), ([2], [-1], 4, True), ([1], [0], 4, True)]
+    >>> list(kernel_calls([1, 1, 2, 6], [0, 1, 2, 3], Stage(1.0, 10, 1), walkers=10, per_call=50))
+    [([1, 1, 2], [0, 1, 2], 1, False), ([5], [-1], 1, False), ([1], [3], 1, False)]
     """
     max_steps = max(1, per_call // walkers)
+    call, call_steps = None, 0
+    for n, r, spt, quench in _pieces(taps, record, stage, max_steps):
+        if call is not None and call[2:] == (spt, quench) and call_steps + n * spt <= max_steps:
+            call[0].append(n)
+            call[1].append(r)
+        else:
+            if call is not None:
+                yield call
+            call, call_steps = ([n], [r], spt, quench), 0
+        call_steps += n * spt
+    if call is not None:
+        yield call
+
+
+def _pieces(taps, record, stage, max_steps: int):
+    """``kernel_calls``' pieces, one segment or part of one each: ``(taps, record,
+    steps_per_tap, quench)``, at most ``max_steps`` steps."""
     spt = stage.steps_per_tap
     for n, r in zip(taps, record):
-        if n == 0:
-            yield 0, r, spt, stage.quench
+        if n == 0:  # the initial sample: no steps (of the kind of the stage's other pieces)
+            yield 0, r, spt if stage.quench else 1, stage.quench
         elif not stage.quench:
             steps = n * spt
             while steps > max_steps:
