@@ -216,6 +216,11 @@ def _steps(p, left, right, periodic, steps):
         out[:] = 0.0
         for term in terms:  # in node order, whatever the threads
             out += term
+        if not np.isfinite(out).all():
+            # a zero pivot, impossible for a chain of finite probabilities: the solvers'
+            # divisions do not raise (see kernels._cdiv), so it is caught here
+            raise FloatingPointError(f"exact: the contour sum for {steps} steps is not finite; "
+                                     f"the move probabilities or the start are not finite")
         np.maximum(out, 0.0, out=out)  # rounding-level negatives (see the module docs)
     return out
 

@@ -240,6 +240,20 @@ def test_huge_energies_stay_finite():
         np.testing.assert_allclose(ds.occupation.sum("site").values, 1.0, rtol=1e-12)
 
 
+@pytest.mark.parametrize("periodic", [False, True])
+def test_a_non_finite_contour_sum_raises(periodic):
+    # the solvers' divisions do not raise on a zero pivot (kernels._cdiv): a non-finite
+    # input must still end in an error, not in a silent NaN
+    n = 20
+    left, right = np.full(n, 0.25), np.full(n, 0.25)
+    p = np.full(n, 1.0 / n)
+    steps = 10**6
+    assert np.isfinite(montecarlo.exact._steps(p, left, right, periodic, steps)).all()
+    p[3] = np.nan
+    with pytest.raises(FloatingPointError, match="contour sum for 1000000 steps is not finite"):
+        montecarlo.exact._steps(p, left, right, periodic, steps)
+
+
 def test_refuses_what_it_cannot_compute():
     ls = landscape.sinai(100, seed=1)
     with pytest.raises(ValueError, match="ensemble means only.*'positions'"):
