@@ -196,9 +196,9 @@ def bottoms(n_sites, gamma, removed, into, shift, basins, sites, sample_gammas, 
 
     ``basins`` are the walkers' unwrapped positions at their starting minimum (the
     zero-temperature basin), ``sites`` the same modulo ``n_sites`` (taken in numpy: an
-    integer ``%`` compiles a zero-division check); ``sample_gammas`` increase. Decimations with Gamma below
-    a sample's scale are applied as unions (minimum -> the one it joins, with the
-    displacement as weight); each walker's bottom is then its root.
+    integer ``%`` compiles a zero-division check); ``sample_gammas`` increase.
+    Decimations with Gamma below a sample's scale are applied as unions (minimum -> the
+    one it joins, with the displacement as weight); each walker's bottom is then its root.
     """
     parent = np.empty(n_sites, dtype=np.int64)
     offset = np.empty(n_sites, dtype=np.int64)
