@@ -6,8 +6,9 @@ N = 2197 (13^3) spheres of the seed's material at the default step:
   - phi = 0.30: a gas (random start with random velocities of 1 m/s).
 1 and 2 threads are measured side by side: rounds alternate 1, 2, 1, 2, ...
 from the same state, and each figure is the best round (the 2 cores are shared
-with other work: the best round is the least disturbed one). The 1-minute load
-average is written with every row. ``Simulation.advance`` chooses one thread
+with other work: the best round is the least disturbed one); the speed-up of the
+medians compares the median rounds instead, to show how far the rounds spread. The
+1-minute load average is written with every row. ``Simulation.advance`` chooses one thread
 for a thin Verlet list (``simulation.parallel_worthwhile``) and otherwise times
 slices of steps on 1 and on 2 threads and goes on with the faster
 (``simulation.ADAPTIVE_THREADS``); the rows "forced parallel" run every step on
@@ -90,7 +91,7 @@ def throughput(st, steps, rounds, maxt):
     rows = []
     for phi, p in st.items():
         modes = [(1, False), (maxt, False), (maxt, True)]
-        best = {}
+        best, walls = {}, {}
         for th, forced in modes:
             numba.set_num_threads(th)
             _run_once(p, 200, forced)  # warm-up (and compilation on the first call)
@@ -100,10 +101,13 @@ def throughput(st, steps, rounds, maxt):
                 load = _load()
                 wall, nreb, share, sim = _run_once(p, steps, forced)
                 key = (th, forced)
+                walls.setdefault(key, []).append(wall)
                 if key not in best or wall < best[key]["wall"]:
                     best[key] = {"wall": wall, "rebuilds": nreb, "share": share, "load": load,
                                  "pps": p.n_spheres * steps / wall, "pairs": float(sim.nn.mean()),
                                  "z": sim.measure()["coordination_all"]}
+        for key, w in walls.items():
+            best[key]["median_pps"] = p.n_spheres * steps / float(np.median(w))
         for th, forced in modes:
             rows.append((phi + (" forced parallel" if forced else ""), th, best[(th, forced)]))
     return rows
@@ -175,10 +179,10 @@ def _row_lines(rows):
     base = {}
     out = []
     for phi, th, r in rows:
-        b = base.setdefault(phi.split()[0], r["pps"])
+        b = base.setdefault(phi.split()[0], r)
         out.append(f"| {phi} | {th} | {100 * r['share']:.0f} % | {r['pps']:.3g} | "
-                   f"{r['pps'] / b:.2f} | {r['pairs']:.2f} | {r['z']:.2f} | {r['rebuilds']} | "
-                   f"{r['load']:.2f} |")
+                   f"{r['pps'] / b['pps']:.2f} | {r['median_pps'] / b['median_pps']:.2f} | "
+                   f"{r['pairs']:.2f} | {r['z']:.2f} | {r['rebuilds']} | {r['load']:.2f} |")
     return out
 
 
@@ -210,9 +214,9 @@ def main():
              f"{100 * steal:.0f} % of the CPU time taken by the hypervisor meanwhile "
              f"(2 cores shared with other work: at a load above 2 a parallel region waits "
              f"for a thread the system took away, and the forced-parallel figures collapse)", "",
-             "| phi | threads | steps on 2 threads | particle-steps/s | speed-up | list pairs/particle "
-             "| contacts/particle | rebuilds | load |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| phi | threads | steps on 2 threads | particle-steps/s | speed-up | speed-up of the medians "
+             "| list pairs/particle | contacts/particle | rebuilds | load |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     lines += _row_lines(rows)
     if args.passive:
         env = dict(os.environ, OMP_WAIT_POLICY="passive")

@@ -111,10 +111,11 @@ THREAD_REBUILD_STEPS = 20
 class _ThreadChoice:
     """One thread or the caller's, chosen by the measured wall time per step.
 
-    Each is first tried on short slices (:data:`THREAD_PROBE` steps), the
-    caller's threads first (:attr:`KEEP` slices, one after the other: the first
-    steps after the caller's own work wait for the other cores to wake), then
-    one thread once; then the faster runs, and the other is tried again after
+    Each is first tried on short slices (:data:`THREAD_PROBE` steps): one
+    thread once, then the caller's threads :attr:`KEEP` times in a row (the
+    first steps after a stretch on one thread wait for the other cores to wake:
+    on a virtual machine that can take tens of milliseconds, so the threads are
+    tried last, and woken once); then the faster runs, and the other is tried again after
     ``wait`` slices (16, doubled each time it loses again, at most 512), so a
     change of the machine's load is followed. Each is judged by the least of its
     last :attr:`KEEP` timings: the system's interruptions only add time, so one
@@ -147,10 +148,10 @@ class _ThreadChoice:
         return parallel, steps, True
 
     def _plan(self) -> tuple[bool, int]:
-        if len(self.per_step[True]) < self.KEEP:
-            return True, THREAD_PROBE
         if not self.per_step[False]:
             return False, THREAD_PROBE
+        if len(self.per_step[True]) < self.KEEP:
+            return True, THREAD_PROBE
         self.count += 1
         if self.count >= self.wait:
             self.count = 0
@@ -162,8 +163,8 @@ class _ThreadChoice:
         times = self.per_step[parallel]
         times.append(seconds_per_step)
         del times[:-self.KEEP]
-        if not (self.per_step[True] and self.per_step[False]):
-            return
+        if not self.per_step[False] or len(self.per_step[True]) < self.KEEP:
+            return  # the first trials are not over
         best = min(self.per_step[True]) < min(self.per_step[False])
         if best != self.choice:
             self.choice = best

@@ -15,13 +15,12 @@ def run(choice, per_step):
     return parallel, steps, timed
 
 
-def test_start_probes_threads_then_one_thread_after_untimed_warm_ups():
+def test_start_probes_one_thread_then_threads_after_untimed_warm_ups():
     c = _ThreadChoice()
     times = {True: 1.0, False: 2.0}
-    plan = [run(c, times) for _ in range(8)]
-    assert plan == [(True, THREAD_WARM, False)] + [(True, THREAD_PROBE, True)] * c.KEEP + [
-        (False, THREAD_WARM, False), (False, THREAD_PROBE, True),
-        (True, THREAD_WARM, False), (True, THREAD_SLICE, True)]
+    plan = [run(c, times) for _ in range(7)]
+    assert plan == [(False, THREAD_WARM, False), (False, THREAD_PROBE, True), (True, THREAD_WARM, False)] + [
+        (True, THREAD_PROBE, True)] * c.KEEP + [(True, THREAD_SLICE, True)]
     assert c.choice is True
 
 
@@ -30,7 +29,7 @@ def test_one_thread_wins_when_faster_and_threads_are_tried_again_later():
     times = {True: 3.0, False: 2.0}
     plan = [run(c, times) for _ in range(6 + 2 + c.FIRST_WAIT)]
     assert c.choice is False
-    slices = [p for p in plan[6:] if p[2]]
+    slices = [p for p in plan[6:] if p[2]]  # after the trials (2 warm-ups, 1 + KEEP probes)
     # one-thread slices, then one probe of the threads after FIRST_WAIT slices
     assert slices[:c.FIRST_WAIT - 1] == [(False, THREAD_SLICE, True)] * (c.FIRST_WAIT - 1)
     assert slices[c.FIRST_WAIT - 1] == (True, THREAD_PROBE, True)
