@@ -96,11 +96,12 @@ class Sampler(Engine):
             for stage, taps, record in plan:
                 working = self.stage(tables, ls, stage.temperature, periodic)
                 per_call = int(min(CHUNK_WALKER_STEPS / max(working, 1e-9), 2.0**62))
-                for n, r, steps_per_tap, quench in kernel_calls(taps, record, stage, scene.walkers, per_call):
-                    self.advance(tables, (positions, winding, state), periodic, np.array(n, dtype=np.int64),
-                                 np.array(r, dtype=np.int64), steps_per_tap, True if quench else None, ls,
-                                 scale, (mean_acc, m2_acc, positions_out))
-                    bar.update(sum(n) * steps_per_tap * scene.walkers)
+                for call_taps, call_record, steps_per_tap, quench in kernel_calls(taps, record, stage,
+                                                                                  scene.walkers, per_call):
+                    self.advance(tables, (positions, winding, state), periodic, np.array(call_taps, dtype=np.int64),
+                                 np.array(call_record, dtype=np.int64), steps_per_tap, True if quench else None,
+                                 ls, scale, (mean_acc, m2_acc, positions_out))
+                    bar.update(sum(call_taps) * steps_per_tap * scene.walkers)
         counts = np.full(n_blocks, BLOCK)
         counts[-1] = scene.walkers - BLOCK * (n_blocks - 1)
         data = energy_observables(scene, ls, *merge_blocks(mean_acc, m2_acc, counts))
