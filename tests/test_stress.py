@@ -76,6 +76,39 @@ def test_short_waits_from_the_table_equal_the_log(temperature):
         _assert_short_waits_match_the_log(*_rejection_free_tables(ls, temperature))
 
 
+def _first_longer_wait(ls, j):
+    """The least draw bits k whose wait ``1 + floor(log(u) / ls)`` exceeds j steps (2**53
+    if none), by bisection: the wait does not decrease with k."""
+    def longer(k):
+        return math.log(1.0 - k * 2.0**-53) / ls >= j
+
+    lo, hi = 0, 2**53 - 1  # longer(0) is False (log 1 = 0)
+    if not longer(hi):
+        return 2**53
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if longer(mid) else (mid, hi)
+    return hi
+
+
+@pytest.mark.parametrize("temperature", [0.05, 0.3, 1.0, 3.0])
+def test_wait_boundaries_lie_within_five_of_their_estimates(temperature):
+    # tables' docstring: K_j = c_j + MARGIN is within 5 draws of the true boundary (1 from
+    # the truncation, 3 from the recurrence, 0.74 from log_stay's rounding); the bands
+    # (MARGIN = 16) rely on it, with room to spare.
+    kernels = _rejection_free_kernels
+    for ls in (landscape.sinai(300, seed=2), landscape.sinai(300, increments="binary", seed=3)):
+        log_stay, table = _rejection_free_tables(ls, temperature)
+        for x in np.flatnonzero((log_stay < 0) & (log_stay > -np.inf)):
+            for j in range(1, kernels.SHORT_WAITS + 1):
+                boundary = _first_longer_wait(log_stay[x], j)
+                estimate = int(table[x, j]) + kernels.MARGIN
+                if table[x, j] == 0:  # clamped: the estimate was at most MARGIN
+                    assert boundary <= kernels.MARGIN + 5, (x, j)
+                else:
+                    assert abs(estimate - boundary) <= 5, (x, j, estimate, boundary)
+
+
 def _walls_and_minima(ls):
     """Each site's compartment in ``_huge_landscape``: the runs of sites below +1e300
     (barriers of ~1e300 fence them in), and the deepest site of each; -1 on a wall."""
