@@ -121,7 +121,7 @@ def advance(
     energy, scale, mean_acc, m2_acc, positions_out,
 ):
     """Advance the walkers of blocks ``first_block`` to ``stop_block - 1`` (``BLOCK``
-    walkers each; ``_sampling.in_blocks`` gives each thread a range) through ``taps[k]``
+    walkers each; ``_sampling.in_blocks`` gives the threads ranges of them) through ``taps[k]``
     taps of ``steps_per_tap`` Metropolis steps for each segment k (each tap followed by a
     zero-temperature descent when ``quench`` is True; it is True or None, not False: numba
     prunes the branches on a None argument, so a run without quench compiles no quench

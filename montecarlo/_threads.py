@@ -21,24 +21,49 @@ _pool: tuple[int, ThreadPoolExecutor] | None = None  # (the process it belongs t
 _pool_lock = threading.Lock()  # two threads calling at once make one pool
 
 
+#: Ranges per thread: the threads claim them in turn, each as it finishes one, so a thread
+#: slowed by the host (a shared VM) or given heavier items (walkers that move more) runs
+#: fewer. Against one range per thread, on 2 threads (the throughput benchmark's scene,
+#: medians of 5 runs in 3 alternating processes): rejection_free 0.53 -> 0.47-0.50 s,
+#: metropolis 0.25-0.31 -> 0.22-0.25 s; small scenes (4096 sites, 1000 walkers) unchanged.
+RANGES_PER_THREAD = 8
+
+
 def in_threads(kernel, items: int, *args) -> None:
-    """``kernel(first, stop, *args)`` over ``range(items)``, split into one contiguous
-    range per numba thread (``numba.get_num_threads()``), each in its own Python thread.
-    The items must be independent (each writes only its own outputs), so the result does
-    not depend on the threads. The calling thread runs the first range; the call returns
-    when every range is done, and re-raises a thread's error."""
+    """``kernel(first, stop, *args)`` over ``range(items)`` in contiguous ranges (about
+    ``RANGES_PER_THREAD`` per thread), run by up to ``numba.get_num_threads()`` Python
+    threads, the calling thread one of them. The items must be independent (each writes
+    only its own outputs), so the result does not depend on which thread runs which
+    range. The call returns when every range started has ended; after an error no range
+    starts, and the error is raised."""
     global _pool
     threads = max(1, min(numba.get_num_threads(), items))
-    bounds = [items * t // threads for t in range(threads + 1)]
     if threads == 1:  # no pool to wait on (concurrent.futures.wait costs ~60 us a call)
-        kernel(bounds[0], bounds[1], *args)
+        kernel(0, items, *args)
         return
     with _pool_lock:
         if _pool is None or _pool[0] != os.getpid():  # a forked child has no threads
             _pool = (os.getpid(), ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS - 1, "montecarlo"))
-    others = [_pool[1].submit(kernel, bounds[t], bounds[t + 1], *args) for t in range(1, threads)]
+    size = -(-items // (threads * RANGES_PER_THREAD))
+    starts = iter(range(0, items, size))
+    claim = threading.Lock()
+    failed = []
+
+    def work():
+        while True:
+            with claim:
+                first = None if failed else next(starts, None)
+            if first is None:
+                return
+            try:
+                kernel(first, min(first + size, items), *args)
+            except BaseException:
+                failed.append(True)
+                raise
+
+    others = [_pool[1].submit(work) for _ in range(1, threads)]
     try:
-        kernel(bounds[0], bounds[1], *args)
+        work()
     finally:
         wait(others)  # never leave a thread writing into arrays the caller may free or reuse
     for future in others:

@@ -1,12 +1,14 @@
-"""``montecarlo._threads.in_threads``: every item once, in any thread count, errors kept."""
+"""``montecarlo._threads.in_threads``: every item once, in any thread count, ranges claimed
+by the threads as they finish, errors kept."""
 
 import threading
+import time
 
 import numba
 import numpy as np
 import pytest
 
-from montecarlo._threads import in_threads
+from montecarlo._threads import RANGES_PER_THREAD, in_threads
 
 
 def _mark(first, stop, counts, names):
@@ -26,28 +28,53 @@ def test_every_item_runs_once(items, threads):
     finally:
         numba.set_num_threads(old)
     np.testing.assert_array_equal(counts, np.ones(items))
-    # the calling thread takes the first range; with two threads and two or more items the
-    # second range runs in a pool thread
-    used = set(names)
-    assert len(used) == min(threads, max(items, 1)) or items == 0
 
 
-def test_an_error_in_a_pool_thread_reaches_the_caller_after_every_range_ends():
-    done = []
-
-    def kernel(first, stop):
-        if first > 0:
-            raise RuntimeError("range %d" % first)
-        done.append((first, stop))
-
+def _in_two_threads(*args):
     old = numba.get_num_threads()
     try:
         numba.set_num_threads(2)
-        with pytest.raises(RuntimeError, match="range 5"):
-            in_threads(kernel, 10)
+        in_threads(*args)
     finally:
         numba.set_num_threads(old)
-    assert done == [(0, 5)]
+
+
+def test_a_slow_thread_runs_fewer_ranges():
+    # The caller sleeps 0.2 s in each of its ranges, the pool thread not at all: the pool
+    # thread claims the other ranges meanwhile. With one fixed range per thread the
+    # caller would run half the items.
+    items = 4 * RANGES_PER_THREAD
+    caller = threading.current_thread()
+    counts, names = np.zeros(items, dtype=np.int64), [None] * items
+
+    def kernel(first, stop, counts, names):
+        if threading.current_thread() is caller:
+            time.sleep(0.2)
+        _mark(first, stop, counts, names)
+
+    _in_two_threads(kernel, items, counts, names)
+    np.testing.assert_array_equal(counts, np.ones(items))
+    assert names.count(caller.name) < items // 4
+
+
+def test_after_an_error_no_range_starts_and_the_error_reaches_the_caller():
+    # The range at 0 fails at once, the others take 20 ms each: the other thread ends the
+    # range it runs (at most one more: it may have claimed it before the error), then
+    # stops. With one fixed range per thread it would run half the items.
+    items = 4 * RANGES_PER_THREAD  # ranges of 2 items
+    started, ended = [], []
+
+    def kernel(first, stop):
+        started.append(first)
+        if first == 0:
+            raise RuntimeError("range 0")
+        time.sleep(0.02)
+        ended.append((first, stop))
+
+    with pytest.raises(RuntimeError, match="range 0"):
+        _in_two_threads(kernel, items)
+    assert sorted(started) == sorted([first for first, _ in ended] + [0])  # every range started has ended
+    assert sum(stop - first for first, stop in ended) <= 2 * 2
 
 
 def test_callers_in_several_threads_share_the_pool():
