@@ -3,6 +3,7 @@ accumulators, and their cost and memory."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from _mesocompaction.progress import progress_bar
@@ -18,13 +19,22 @@ from .schedules import kernel_calls, segments
 #: Walker-steps per kernel call: about 0.1 s of work, so progress moves and an
 #: interrupt is answered between calls. Splitting never changes the result.
 CHUNK_WALKER_STEPS = 2 * 10**7
+#: Blocks of walkers a kernel call advances, per thread: the walkers go through each stage
+#: a group of blocks at a time, so a call's steps are shared among fewer walkers and each
+#: walker runs longer stretches with its part of the tables in cache. T = 1, 2^20 sites,
+#: 2e8 walker-steps, medians of 7 alternating runs in one process, all walkers per call ->
+#: groups of 4 blocks per thread: 1e4 walkers, metropolis 0.367 -> 0.342 s on 1 thread,
+#: 0.244 -> 0.230 s on 2, rejection_free 0.653 -> 0.594 s and 0.487 -> 0.463 s; 1e5 walkers,
+#: metropolis 0.677 -> 0.503 s and 0.365 -> 0.265 s, rejection_free 1.251 -> 0.802 s and
+#: 0.728 -> 0.572 s. 4 per thread leaves the threads blocks to share out.
+CALL_BLOCKS_PER_THREAD = 4
 
 
-def in_blocks(kernel, walkers: int, *args) -> None:
-    """``kernel(first_block, stop_block, *args)`` over the ``BLOCK``-walker blocks of
-    ``walkers``, in threads (``_threads.in_threads``): a block's walkers and accumulators
-    are its own."""
-    in_threads(kernel, -(-walkers // BLOCK), *args)
+def in_blocks(kernel, blocks: range, *args) -> None:
+    """``kernel(first_block, stop_block, *args)`` over ``blocks`` (of ``BLOCK`` walkers
+    each), in threads (``_threads.in_threads``): a block's walkers and accumulators are
+    its own."""
+    in_threads(kernel, blocks.stop, *args, start=blocks.start)
 
 
 def walker_steps(scene) -> int:
@@ -56,9 +66,9 @@ class Sampler(Engine):
         (a draw), which sizes the kernel calls."""
         raise NotImplementedError
 
-    def advance(self, tables, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
-        """One kernel call (see ``schedules.kernel_calls``); ``quench`` is True or None (see
-        ``_metropolis_kernels.advance``)."""
+    def advance(self, tables, walkers, blocks, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
+        """One kernel call (see ``schedules.kernel_calls``) for the walkers of ``blocks`` (a
+        range); ``quench`` is True or None (see ``_metropolis_kernels.advance``)."""
         raise NotImplementedError
 
     def memory(self, scene) -> int:
@@ -92,16 +102,20 @@ class Sampler(Engine):
         winding = np.zeros(scene.walkers, dtype=np.int64)
         tables = self.tables(ls, scene.walkers)
         plan, sample_steps = segments(scene)
+        group = CALL_BLOCKS_PER_THREAD * numba.get_num_threads()
+        groups = [range(b, min(b + group, n_blocks)) for b in range(0, n_blocks, group)]
         with progress_bar(walker_steps(scene), self.name, progress) as bar:
             for stage, taps, record in plan:
                 working = self.stage(tables, ls, stage.temperature, periodic)
                 per_call = int(min(CHUNK_WALKER_STEPS / max(working, 1e-9), 2.0**62))
-                for call_taps, call_record, steps_per_tap, quench in kernel_calls(taps, record, stage,
-                                                                                  scene.walkers, per_call):
-                    self.advance(tables, (positions, winding, state), periodic, np.array(call_taps, dtype=np.int64),
-                                 np.array(call_record, dtype=np.int64), steps_per_tap, True if quench else None,
-                                 ls, scale, (mean_acc, m2_acc, positions_out))
-                    bar.update(sum(call_taps) * steps_per_tap * scene.walkers)
+                for blocks in groups:  # each group through the whole stage: the results never change
+                    walkers = min(blocks.stop * BLOCK, scene.walkers) - blocks.start * BLOCK
+                    for call_taps, call_record, steps_per_tap, quench in kernel_calls(taps, record, stage, walkers,
+                                                                                      per_call):
+                        self.advance(tables, (positions, winding, state), blocks, periodic,
+                                     np.array(call_taps, dtype=np.int64), np.array(call_record, dtype=np.int64),
+                                     steps_per_tap, True if quench else None, ls, scale, (mean_acc, m2_acc, positions_out))
+                        bar.update(sum(call_taps) * steps_per_tap * walkers)
         counts = np.full(n_blocks, BLOCK)
         counts[-1] = scene.walkers - BLOCK * (n_blocks - 1)
         data = energy_observables(scene, ls, *merge_blocks(mean_acc, m2_acc, counts))

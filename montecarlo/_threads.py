@@ -29,34 +29,35 @@ _pool_lock = threading.Lock()  # two threads calling at once make one pool
 RANGES_PER_THREAD = 8
 
 
-def in_threads(kernel, items: int, *args) -> None:
-    """``kernel(first, stop, *args)`` over ``range(items)`` in contiguous ranges (about
-    ``RANGES_PER_THREAD`` per thread), run by up to ``numba.get_num_threads()`` Python
-    threads, the calling thread one of them. The items must be independent (each writes
-    only its own outputs), so the result does not depend on which thread runs which
-    range. The call returns when every range started has ended; after an error no range
-    starts, and the error is raised."""
+def in_threads(kernel, stop: int, *args, start: int = 0) -> None:
+    """``kernel(first, last, *args)`` over ``range(start, stop)`` in contiguous ranges
+    ``[first, last)`` (about ``RANGES_PER_THREAD`` per thread), run by up to
+    ``numba.get_num_threads()`` Python threads, the calling thread one of them. The items
+    must be independent (each writes only its own outputs), so the result does not depend
+    on which thread runs which range. The call returns when every range started has
+    ended; after an error no range starts, and the error is raised."""
     global _pool
+    items = max(stop - start, 0)
     threads = max(1, min(numba.get_num_threads(), items))
     if threads == 1:  # no pool to wait on (concurrent.futures.wait costs ~60 us a call)
-        kernel(0, items, *args)
+        kernel(start, stop, *args)
         return
     with _pool_lock:
         if _pool is None or _pool[0] != os.getpid():  # a forked child has no threads
             _pool = (os.getpid(), ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS - 1, "montecarlo"))
     size = -(-items // (threads * RANGES_PER_THREAD))
-    starts = iter(range(0, items, size))
+    firsts = iter(range(start, stop, size))
     claim = threading.Lock()
     failed = []
 
     def work():
         while True:
             with claim:
-                first = None if failed else next(starts, None)
+                first = None if failed else next(firsts, None)
             if first is None:
                 return
             try:
-                kernel(first, min(first + size, items), *args)
+                kernel(first, min(first + size, stop), *args)
             except BaseException:
                 failed.append(True)
                 raise

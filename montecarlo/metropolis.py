@@ -38,9 +38,9 @@ class Metropolis(Sampler):
         in_threads(kernels.thresholds, ls.n_sites, ls.energy, temperature, periodic, thresh)
         return 1.0  # every step costs a draw
 
-    def advance(self, thresh, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
+    def advance(self, thresh, walkers, blocks, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
         # periodic True or None: the kernel compiles only the loop of the boundary (see kernels.advance)
-        in_blocks(kernels.advance, walkers[0].size, *walkers, thresh, True if periodic else None, taps, record,
+        in_blocks(kernels.advance, blocks, *walkers, thresh, True if periodic else None, taps, record,
                   steps_per_tap, quench, ls.energy, scale, *acc)
 
     def seconds(self, scene, ls):

@@ -45,11 +45,11 @@ class RejectionFree(Sampler):
         wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
         return basins @ -np.expm1(log_stay)  # one draw per move: the acceptance at rest
 
-    def advance(self, tables, walkers, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
+    def advance(self, tables, walkers, blocks, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
         log_stay, table, wait, _ = tables
         positions, winding, state = walkers
         # the table flattened and periodic True or None: see kernels.advance
-        in_blocks(kernels.advance, positions.size, positions, winding, state, wait, log_stay, table.reshape(-1),
+        in_blocks(kernels.advance, blocks, positions, winding, state, wait, log_stay, table.reshape(-1),
                   True if periodic else None, taps, record, steps_per_tap, quench, ls.energy, scale, *acc)
 
     def seconds(self, scene, ls):

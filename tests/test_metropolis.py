@@ -151,6 +151,25 @@ def test_same_result_however_chunked(monkeypatch, engine, steps_per_tap, quench)
     xr.testing.assert_identical(whole, small())
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("quench", [False, True])
+def test_same_result_however_the_walkers_are_grouped(monkeypatch, engine, quench):
+    # 1000 walkers in 4 blocks (the last of 232): one group of every block, then groups
+    # of one block each, on one thread and on two, with calls of a few steps
+    scene = _scene(landscape.sinai(500, seed=1), walkers=1000, taps=300, seed=5, steps_per_tap=3,
+                   observables=("density", "energy", "positions"))
+    scene = scene.replace(protocol=scene.protocol.replace(quench=quench))
+    whole = montecarlo.run(scene, engine=engine)
+    monkeypatch.setattr(montecarlo._sampling, "CHUNK_WALKER_STEPS", 5000)
+    monkeypatch.setattr(montecarlo._sampling, "CALL_BLOCKS_PER_THREAD", 1)
+    try:
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            xr.testing.assert_identical(whole, montecarlo.run(scene, engine=engine))
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
 @pytest.mark.filterwarnings("ignore:engine .* will take about")  # it would: ages
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("quench", [False, True])
