@@ -109,13 +109,13 @@ class Sampler(Engine):
                 working = self.stage(tables, ls, stage.temperature, periodic)
                 per_call = int(min(CHUNK_WALKER_STEPS / max(working, 1e-9), 2.0**62))
                 for blocks in groups:  # each group through the whole stage: the results never change
-                    walkers = min(blocks.stop * BLOCK, scene.walkers) - blocks.start * BLOCK
-                    for call_taps, call_record, steps_per_tap, quench in kernel_calls(taps, record, stage, walkers,
-                                                                                      per_call):
+                    group_walkers = min(blocks.stop * BLOCK, scene.walkers) - blocks.start * BLOCK
+                    for call_taps, call_record, steps_per_tap, quench in kernel_calls(taps, record, stage,
+                                                                                      group_walkers, per_call):
                         self.advance(tables, (positions, winding, state), blocks, periodic,
                                      np.array(call_taps, dtype=np.int64), np.array(call_record, dtype=np.int64),
                                      steps_per_tap, True if quench else None, ls, scale, (mean_acc, m2_acc, positions_out))
-                        bar.update(sum(call_taps) * steps_per_tap * walkers)
+                        bar.update(sum(call_taps) * steps_per_tap * group_walkers)
         counts = np.full(n_blocks, BLOCK)
         counts[-1] = scene.walkers - BLOCK * (n_blocks - 1)
         data = energy_observables(scene, ls, *merge_blocks(mean_acc, m2_acc, counts))

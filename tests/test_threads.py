@@ -19,15 +19,16 @@ def _mark(first, stop, counts, names):
 
 @pytest.mark.parametrize("items", [0, 1, 2, 3, 17])
 @pytest.mark.parametrize("threads", [1, 2])
-def test_every_item_runs_once(items, threads):
+@pytest.mark.parametrize("start", [0, 2])
+def test_every_item_runs_once(items, threads, start):
     counts, names = np.zeros(items, dtype=np.int64), [None] * items
     old = numba.get_num_threads()
     try:
         numba.set_num_threads(threads)
-        in_threads(_mark, items, counts, names)
+        in_threads(_mark, items, counts, names, start=start)
     finally:
         numba.set_num_threads(old)
-    np.testing.assert_array_equal(counts, np.ones(items))
+    np.testing.assert_array_equal(counts, np.arange(items) >= start)  # the items before start: none
 
 
 def _in_two_threads(*args):
