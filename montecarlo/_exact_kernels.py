@@ -13,7 +13,7 @@ estimate's reach here; its powers are sparse products in ``montecarlo.exact``.
 import numpy as np
 from numba import njit
 
-from ._chain import acceptance, downhill, neighbour, rest_site
+from ._chain import acceptances, downhill, neighbour, rest_site
 from ._jit import helper, kernel
 
 
@@ -29,9 +29,12 @@ def move_probabilities(energy, temperature, periodic, left, right):
     """``left[x]``, ``right[x]``: one step's probability of moving from x to x - 1, x + 1
     (half the acceptance: each direction is proposed with probability 1/2)."""
     n = energy.size
+    a_left = acceptances(energy, 0, neighbour(0, 0, n, periodic), temperature)[0]
     for x in range(n):
-        left[x] = 0.5 * acceptance(energy, x, neighbour(x, 0, n, periodic), temperature)
-        right[x] = 0.5 * acceptance(energy, x, neighbour(x, 1, n, periodic), temperature)
+        a_right, a_left_next = acceptances(energy, x, neighbour(x, 1, n, periodic), temperature)
+        left[x] = 0.5 * a_left
+        right[x] = 0.5 * a_right
+        a_left = a_left_next
 
 
 @njit(cache=True, inline="always")

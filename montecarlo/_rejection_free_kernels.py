@@ -4,7 +4,7 @@ holding times, without simulating rejected proposals."""
 import numpy as np
 from numba import njit
 
-from ._chain import acceptance, neighbour
+from ._chain import acceptances, neighbour
 from ._jit import helper, kernel
 from ._random import ONE, S11, TWO_M53, next_draw
 from ._sampling_kernels import BLOCK, fold, quench_walker, record_sample
@@ -36,7 +36,7 @@ def _extra_steps(k, ls):
 @kernel
 def tables(first, stop, energy, temperature, periodic, log_stay, table):
     """Per site x: ``log_stay[x] = log(1 - m)`` with ``m = (a_left + a_right) / 2`` the
-    probability of moving in one step (``_chain.acceptance``), and the row
+    probability of moving in one step (``_chain.acceptances``), and the row
     ``table[x] = (right, c_1, c_2, c_3)``:
 
     - ``right = ceil(a_right / (a_left + a_right) * 2**53)``, the chance that a move goes
@@ -60,9 +60,9 @@ def tables(first, stop, energy, temperature, periodic, log_stay, table):
     threads, ``_threads.in_threads``); the recurrence instead of ``-expm1(j * ls)`` halved
     the build (89 to 47 ms for 2^20 sites on one thread)."""
     n = energy.size
+    a_left = acceptances(energy, first, neighbour(first, 0, n, periodic), temperature)[0] if first < stop else 0.0
     for x in range(first, stop):
-        a_left = acceptance(energy, x, neighbour(x, 0, n, periodic), temperature)
-        a_right = acceptance(energy, x, neighbour(x, 1, n, periodic), temperature)
+        a_right, a_left_next = acceptances(energy, x, neighbour(x, 1, n, periodic), temperature)
         total = a_left + a_right
         m = 0.5 * total
         ls = np.log1p(-m)  # -inf when m = 1, 0 when m = 0
@@ -79,6 +79,7 @@ def tables(first, stop, energy, temperature, periodic, log_stay, table):
                 moved = m + (1.0 - m) * moved
         if ls == 0.0:
             table[x, 1] = STUCK
+        a_left = a_left_next
 
 
 @njit(cache=True, inline="always")

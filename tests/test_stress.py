@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 import landscape
+import naive
 import montecarlo
 from landscape import Landscape
-from montecarlo import Scene, Tapping, _metropolis_kernels, _rejection_free_kernels, rg
+from montecarlo import Scene, Tapping, _exact_kernels, _metropolis_kernels, _rejection_free_kernels, rg
 
 SAMPLERS = ["metropolis", "rejection_free"]
 
@@ -38,6 +39,30 @@ def test_acceptance_tables_stay_in_range(temperature, boundary):
         assert table[:, 0].max() <= 2**53 and table[:, 2:].max() <= 2**53
         assert np.all((table[:, 1] <= 2**53) | ((table[:, 1] == _rejection_free_kernels.STUCK) & (log_stay == 0)))
         _assert_short_waits_match_the_log(log_stay, table)
+
+
+@pytest.mark.parametrize("temperature", [1e-3, 1.0, 1e3])
+@pytest.mark.parametrize("boundary", ["reflecting", "periodic"])
+def test_tables_hold_the_plain_acceptances(temperature, boundary):
+    # Metropolis's table and the exact engine's move probabilities against the plain
+    # min(1, exp(-dV / T)) per move, bit for bit: equal steps (binary increments), huge
+    # ones (overflow to exp(-inf) = 0), walls and the ring; the table also built in two
+    # pieces, whose second starts from its own left move.
+    periodic = boundary == "periodic"
+    for ls in (_huge_landscape(boundary), landscape.sinai(200, increments="binary", boundary=boundary, seed=3)):
+        n = ls.n_sites
+        plain = np.zeros((n, 2))
+        for x in range(n):
+            for d, y in enumerate((x - 1, x + 1)):
+                if 0 <= y < n or periodic:
+                    plain[x, d] = naive.acceptance(ls.energy, x, y % n, temperature)
+        thresh = np.empty(2 * n, dtype=np.uint64)
+        for first, stop in ((0, n), (0, 37), (37, n)):
+            _metropolis_kernels.thresholds(first, stop, ls.energy, temperature, periodic, thresh)
+        np.testing.assert_array_equal(thresh, np.ceil(plain.ravel() * 2.0**53).astype(np.uint64))
+        left, right = np.empty(n), np.empty(n)
+        _exact_kernels.move_probabilities(ls.energy, temperature, periodic, left, right)
+        np.testing.assert_array_equal(np.stack([left, right], axis=1), 0.5 * plain)
 
 
 def _rejection_free_tables(ls, temperature):
