@@ -18,8 +18,9 @@ from ._threads import in_threads
 __all__ = ["Metropolis", "WALKER_STEPS_PER_SECOND", "QUENCH_STEPS"]
 
 #: Measured throughput on 2 threads of a 2-core machine (``benchmarks/throughput.py``:
-#: 4.4e8 to 5.0e8 walker-steps/s on a Sinai landscape of 2^20 sites, 1e4 walkers).
-WALKER_STEPS_PER_SECOND = 4.5e8
+#: 9.7e8 and 1.03e9 walker-steps/s in two runs of 9 rounds on a Sinai landscape of 2^20
+#: sites, 1e4 walkers).
+WALKER_STEPS_PER_SECOND = 9e8
 #: The cost of one walker's quench, in walker-steps at that rate: measured (when quenched
 #: walkers went one at a time) 1e5 walkers x 300 quenched taps of one step on 2^16 sites
 #: in 0.25 s, about 4 walker-steps per quenched tap in all; interleaved, the quench path

@@ -18,11 +18,11 @@ from .descent import basin_weights, resting_acceptance
 __all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
 
 #: Moves per second on 2 threads of a 2-core machine (``benchmarks/throughput.py``, the
-#: sampler crossover: 1e4 walkers, 4e4 steps, 2^20 sites): from 2e7 at T = 0.01 (every
-#: move draws a holding time) to 1.3e8 at T = 1 (many sites accept every proposal, a
+#: sampler crossover: 1e4 walkers, 4e4 steps, 2^20 sites): from 4.5e7 at T = 0.01 (every
+#: move draws a holding time) to 3.4e8 at T = 1 (many sites accept every proposal, a
 #: holding time of one step). The middle value keeps estimates within a factor of 3
 #: over that range; the cost does not grow with the steps in which nobody moves.
-MOVES_PER_SECOND = 5e7
+MOVES_PER_SECOND = 1.2e8
 #: The fixed cost of a walker-tap that ends with a quench.
 WALKER_TAPS_PER_SECOND = 1.0e8
 

@@ -67,7 +67,7 @@ def _hours_long_quench():
 def test_a_run_of_hours_warns_before_it_starts_with_the_estimate(monkeypatch):
     scene = _hours_long_quench()
     seconds = estimate_seconds(scene, "metropolis")
-    assert seconds > 3600  # 1e13 walker-steps at 4.5e8/s are hours, not minutes
+    assert seconds > 3600  # 1e13 walker-steps at 9e8/s are hours, not minutes
     started = []
     monkeypatch.setattr(ENGINES["metropolis"], "run", lambda *a, **k: started.append(1) or (_ for _ in ()).throw(
         KeyboardInterrupt))
