@@ -51,16 +51,16 @@ def in_threads(kernel, stop: int, *args, start: int = 0) -> None:
     failed = []
 
     def work():
-        while True:
-            with claim:
-                first = None if failed else next(firsts, None)
-            if first is None:
-                return
-            try:
+        try:
+            while True:
+                with claim:
+                    first = None if failed else next(firsts, None)
+                if first is None:
+                    return
                 kernel(first, min(first + size, stop), *args)
-            except BaseException:
-                failed.append(True)
-                raise
+        except BaseException:  # an error or an interrupt, wherever it comes: no range starts
+            failed.append(True)
+            raise
 
     others = [_pool[1].submit(work) for _ in range(1, threads)]
     try:
