@@ -264,5 +264,6 @@ def main():
     if args.readme:
         write_table("dem_throughput", table)
 
+
 if __name__ == "__main__":
     main()
