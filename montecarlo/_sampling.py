@@ -16,8 +16,11 @@ from ._threads import in_threads
 from .results import merge_blocks
 from .schedules import kernel_calls, segments
 
-#: Walker-steps per kernel call: about 0.1 s of work, so progress moves and an
-#: interrupt is answered between calls. Splitting never changes the result.
+#: Draws per kernel call (walker-steps for metropolis, moves for rejection_free): at the
+#: measured rates about 0.02 s for metropolis and 0.06-0.4 s for rejection_free on 2 threads
+#: (``WALKER_STEPS_PER_SECOND``, ``MOVES_PER_SECOND``), so progress moves; an interrupt is
+#: answered when the range a thread runs ends (``_threads.in_threads``). Splitting never
+#: changes the result.
 CHUNK_WALKER_STEPS = 2 * 10**7
 #: Blocks of walkers a kernel call advances, per thread: the walkers go through each stage
 #: a group of blocks at a time, so a call's steps are shared among fewer walkers and each
@@ -114,7 +117,8 @@ class Sampler(Engine):
                                                                                       group_walkers, per_call):
                         self.advance(tables, (positions, winding, state), blocks, periodic,
                                      np.array(call_taps, dtype=np.int64), np.array(call_record, dtype=np.int64),
-                                     steps_per_tap, True if quench else None, ls, scale, (mean_acc, m2_acc, positions_out))
+                                     steps_per_tap, True if quench else None, ls, scale,
+                                     (mean_acc, m2_acc, positions_out))
                         bar.update(sum(call_taps) * steps_per_tap * group_walkers)
         counts = np.full(n_blocks, BLOCK)
         counts[-1] = scene.walkers - BLOCK * (n_blocks - 1)

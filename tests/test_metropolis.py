@@ -174,7 +174,7 @@ def test_same_result_however_the_walkers_are_grouped(monkeypatch, engine, quench
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("quench", [False, True])
 def test_a_tap_of_1e15_steps_answers_an_interrupt_within_a_second(monkeypatch, engine, quench):
-    # kernel calls are bounded in time whatever the stage (about 0.1 s each): the
+    # kernel calls are bounded in time whatever the stage (2e7 draws each): the
     # interrupt raised at the third call arrives after about 0.2 s of work
     import time
 

@@ -22,20 +22,16 @@ def _mark(first, stop, counts, names):
 @pytest.mark.parametrize("start", [0, 2])
 def test_every_item_runs_once(items, threads, start):
     counts, names = np.zeros(items, dtype=np.int64), [None] * items
-    old = numba.get_num_threads()
-    try:
-        numba.set_num_threads(threads)
-        in_threads(_mark, items, counts, names, start=start)
-    finally:
-        numba.set_num_threads(old)
+    _on_threads(threads, _mark, items, counts, names, start=start)
     np.testing.assert_array_equal(counts, np.arange(items) >= start)  # the items before start: none
 
 
-def _in_two_threads(*args):
+def _on_threads(threads, *args, **kwargs):
+    """``in_threads(*args, **kwargs)`` with ``threads`` numba threads."""
     old = numba.get_num_threads()
     try:
-        numba.set_num_threads(2)
-        in_threads(*args)
+        numba.set_num_threads(threads)
+        in_threads(*args, **kwargs)
     finally:
         numba.set_num_threads(old)
 
@@ -53,7 +49,7 @@ def test_a_slow_thread_runs_fewer_ranges():
             time.sleep(0.2)
         _mark(first, stop, counts, names)
 
-    _in_two_threads(kernel, items, counts, names)
+    _on_threads(2, kernel, items, counts, names)
     np.testing.assert_array_equal(counts, np.ones(items))
     assert names.count(caller.name) < items // 4
 
@@ -73,7 +69,7 @@ def test_after_an_error_no_range_starts_and_the_error_reaches_the_caller():
         ended.append((first, stop))
 
     with pytest.raises(RuntimeError, match="range 0"):
-        _in_two_threads(kernel, items)
+        _on_threads(2, kernel, items)
     assert sorted(started) == sorted([first for first, _ in ended] + [0])  # every range started has ended
     assert sum(stop - first for first, stop in ended) <= 2 * 2
 
