@@ -26,7 +26,7 @@ _TOP = 2**53
 STUCK = np.uint64(2**64 - 1)
 
 
-@helper
+@njit(cache=True, inline="always")
 def _extra_steps(k, ls):
     """``floor(log(u) / ls)`` for the uniform ``u = 1 - k * 2**-53`` of draw bits k: the
     steps a walker waits beyond the first (the holding time's law, see ``advance``)."""
@@ -83,56 +83,73 @@ def tables(first, stop, energy, temperature, periodic, log_stay, table):
 
 
 @njit(cache=True, inline="always")
-def _wait(k, c1, c2, c3, ls):
-    """The holding time (steps) of draw bits k at a site with row ``(c1, c2, c3)`` and
-    ``log_stay`` ls: from the row when shorter than ``SHORT_WAITS + 1`` steps and clear of
-    the bands (the common case when most proposals are accepted), else from the ``log``.
-    Unsigned ``k - c_j`` wraps for k < c_j, so one comparison tells whether k is in band j.
-    Scalars only, as every function the event loop calls: an array argument costs two
-    reference-count calls per event (seen in the loop's machine code)."""
-    if k < c3 and k - c1 >= _BAND and k - c2 >= _BAND:
-        return 1.0 + np.float64(k >= c1) + np.float64(k >= c2)
-    return 1.0 + _extra_steps(k, ls)
+def _short_wait(k, c1, c2, c3):
+    """The holding time (steps, an int64) of draw bits k at a site with row ``(c1, c2, c3)``
+    when the row decides it: shorter than ``SHORT_WAITS + 1`` steps and clear of the bands
+    (the common case when most proposals are accepted); 0 when it does not, and the ``log``
+    must (``_extra_steps``). The unsigned difference ``d_j = k - c_j`` wraps for k < c_j,
+    so one comparison tells whether k is in band j, and its bit 63, the sign (k < 2**53
+    and c_j <= 2**53), whether the wait is at most j steps: ``1 + (k >= c1) + (k >= c2)``
+    without comparing again. Scalars only, as every function the event loop calls: an
+    array argument costs two reference-count calls per event (seen in the loop's machine
+    code)."""
+    d1, d2 = k - c1, k - c2
+    if k < c3 and d1 >= _BAND and d2 >= _BAND:
+        return np.int64(_THREE - (d1 >> _S63) - (d2 >> _S63))
+    return np.int64(0)
 
 
 @njit(cache=True, inline="always")
-def _next_wait(s0, s1, s2, s3, c1, c2, c3, ls):
-    """The wait drawn at a site with row ``(c1, c2, c3)`` and ``log_stay`` ls; inf at a site
-    the walker never leaves (``c1 = STUCK``: no draw)."""
-    if c1 == STUCK:
-        return np.inf, s0, s1, s2, s3
-    r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
-    return _wait(r >> S11, c1, c2, c3, ls), s0, s1, s2, s3
-
-
-@njit(cache=True, inline="always")
-def _move(x, wind, w, left, s0, s1, s2, s3, right_below, periodic, n_sites):
-    """The move ending the wait ``w`` (within the ``left`` steps) of a walker at x, to the
-    right iff the draw is below ``right_below`` (the row's first word)."""
-    left -= w
+def _move(x, wind, s0, s1, s2, s3, right_below, periodic, n_sites):
+    """The move ending a wait of a walker at x, to the right iff the draw is below
+    ``right_below`` (the row's first word)."""
     r, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
     right = ((r >> S11) - right_below) >> _S63  # 1 iff below: branch-free (see metropolis)
     x += _TWO * right - ONE
     if periodic and x >= n_sites:
         x, wind = fold(x, wind, n_sites)
-    return x, wind, left, s0, s1, s2, s3
+    return x, wind, s0, s1, s2, s3
 
 
 @helper
 def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, rows, periodic, n_sites):
     """Run one walker through ``steps`` steps of the chain by holding times (see
-    ``advance``); ``rows`` is the table flattened (row x at ``x << 2``)."""
-    left = np.float64(steps)  # steps still to run
+    ``advance``) from the wait ``w`` it carries (negative: none); return its site, winding,
+    the wait it then carries and its stream. ``rows`` is the table flattened (row x at
+    ``x << 2``).
+
+    The steps still to run, and every wait that ends within them, are int64: with
+    ``_short_wait``'s sign bits an event takes 52 instructions instead of 63 (reflecting;
+    no conversion to float, no constants loaded), and the loop ran 1.10x as fast as with
+    float waits (the kernel alone on ``benchmarks/throughput.py``'s scene, 60 alternating
+    rounds; on a ring, where the fold costs its own instructions, 0.99x: the same). A wait
+    that outlasts the run is returned as the float ``w - left``, exactly as when all were
+    floats: both are integers below 2**53 (or w is beyond, inf at a site the walker never
+    leaves, and the one rounding of the difference is the same)."""
+    left = np.int64(steps)
     ring = periodic is not None
-    while True:
-        if w < 0.0:  # draw the wait at x (one call site: less code to compile)
-            r = x << _TWO
-            w, s0, s1, s2, s3 = _next_wait(s0, s1, s2, s3, rows[r + ONE], rows[r + _TWO], rows[r + _THREE],
-                                           log_stay[x])
+    if w >= 0.0:
         if w > left:
             return x, wind, w - left, s0, s1, s2, s3
-        x, wind, left, s0, s1, s2, s3 = _move(x, wind, w, left, s0, s1, s2, s3, rows[x << _TWO], ring, n_sites)
-        w = -1.0
+        left -= np.int64(w)
+        x, wind, s0, s1, s2, s3 = _move(x, wind, s0, s1, s2, s3, rows[x << _TWO], ring, n_sites)
+    while True:
+        r = x << _TWO
+        c1 = rows[r + ONE]
+        if c1 == STUCK:  # m = 0: no wait is drawn
+            return x, wind, np.inf, s0, s1, s2, s3
+        draw, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
+        k = draw >> S11
+        wait = _short_wait(k, c1, rows[r + _TWO], rows[r + _THREE])
+        if wait == 0:
+            long_wait = 1.0 + _extra_steps(k, log_stay[x])
+            if long_wait > left:
+                return x, wind, long_wait - left, s0, s1, s2, s3
+            wait = np.int64(long_wait)
+        elif wait > left:
+            return x, wind, np.float64(wait - left), s0, s1, s2, s3
+        left -= wait
+        x, wind, s0, s1, s2, s3 = _move(x, wind, s0, s1, s2, s3, rows[r], ring, n_sites)
 
 
 @kernel
@@ -158,11 +175,11 @@ def advance(
     Walkers go one at a time: interleaving two (both taking events until either ends its
     segment) measured the same speed as this loop (``benchmarks/throughput.py`` scene, side
     by side: 1.43x and 1.40x the kernel before the shift and the pruning). With no array
-    argument in the loop, an event costs about 20 cycles (1.3e8 events/s at 2.6 GHz) of
-    instructions (two draws, the row's tests), not a chain of latencies that interleaving
-    would overlap. One function over the blocks, with ``_run`` its only helper: a per-block
-    helper, which numba optimises once more inside its caller, cost 0.5 s more cold compile
-    at the same speed.
+    argument in the loop, an event costs its 52 instructions (two draws, the row's tests;
+    1.9e8 events/s on one thread of the 2-core machine), not a chain of latencies that
+    interleaving would overlap. One function over the blocks, with ``_run`` its only
+    helper: a per-block helper, which numba optimises once more inside its caller, cost
+    0.5 s more cold compile at the same speed.
     """
     n_sites = np.uint64(energy.size)
     for b in range(first_block, stop_block):

@@ -73,9 +73,11 @@ def _rejection_free_tables(ls, temperature):
 
 
 def _assert_short_waits_match_the_log(log_stay, table, window=64):
-    """The wait read from a site's row equals ``1 + floor(log(u) / log_stay)`` (in plain
-    Python floats) for every draw within ``window`` of each band edge c_j and
-    c_j + 2 MARGIN, where a wrong boundary would show, and for k = 2**53 - 1 (u = 2**-53)."""
+    """Every wait the row decides equals ``1 + floor(log(u) / log_stay)`` (in plain Python
+    floats), and the row decides every draw outside the bands below c_3, for each draw
+    within ``window`` of each band edge c_j and c_j + 2 MARGIN, where a wrong boundary would
+    show, and for k = 2**53 - 1 (u = 2**-53). A draw the row leaves to the ``log`` takes
+    the kernel's ``_extra_steps``, compared too."""
     kernels = _rejection_free_kernels
     top = 2**53
     for x in range(log_stay.size):
@@ -86,8 +88,12 @@ def _assert_short_waits_match_the_log(log_stay, table, window=64):
         assert table[x, 1] != kernels.STUCK
         edges = [int(c) + e for c in table[x, 1:] for e in (0, 2 * kernels.MARGIN)]
         ks = {top - 1} | {k + d for k in edges for d in range(-window, window) if 0 <= k + d < top}
+        c1, c2, c3 = (int(c) for c in table[x, 1:])
         for k in sorted(ks):
-            wait = kernels._wait(np.uint64(k), table[x, 1], table[x, 2], table[x, 3], log_stay[x])
+            short = kernels._short_wait(np.uint64(k), table[x, 1], table[x, 2], table[x, 3])
+            in_band = c1 <= k < c1 + 2 * kernels.MARGIN or c2 <= k < c2 + 2 * kernels.MARGIN
+            assert (short > 0) == (k < c3 and not in_band), (x, k)
+            wait = short if short > 0 else 1.0 + kernels._extra_steps(np.uint64(k), ls)
             with np.errstate(over="ignore"):  # the wait is inf past the float range, as the kernel's
                 expected = 1.0 + np.floor(math.log(1.0 - k * 2.0**-53) / ls)
             assert wait == expected, (x, ls, k)
