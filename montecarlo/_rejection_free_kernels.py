@@ -119,7 +119,7 @@ def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, rows, periodic, n_sites):
     ``x << 2``).
 
     The steps still to run, and every wait that ends within them, are int64: with
-    ``_short_wait``'s sign bits an event takes 52 instructions instead of 63 (reflecting;
+    ``_short_wait``'s sign bits an event takes 51 instructions instead of 63 (reflecting;
     no conversion to float, no constants loaded), and the loop ran 1.10x as fast as with
     float waits (the kernel alone on ``benchmarks/throughput.py``'s scene, 60 alternating
     rounds; on a ring, where the fold costs its own instructions, 0.99x: the same). A wait
@@ -128,26 +128,28 @@ def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, rows, periodic, n_sites):
     leaves, and the one rounding of the difference is the same)."""
     left = np.int64(steps)
     ring = periodic is not None
-    if w >= 0.0:
+    carried = w >= 0.0
+    if carried:
         if w > left:
             return x, wind, w - left, s0, s1, s2, s3
-        left -= np.int64(w)
-        x, wind, s0, s1, s2, s3 = _move(x, wind, s0, s1, s2, s3, rows[x << _TWO], ring, n_sites)
+        wait = np.int64(w)
     while True:
         r = x << _TWO
-        c1 = rows[r + ONE]
-        if c1 == STUCK:  # m = 0: no wait is drawn
-            return x, wind, np.inf, s0, s1, s2, s3
-        draw, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
-        k = draw >> S11
-        wait = _short_wait(k, c1, rows[r + _TWO], rows[r + _THREE])
-        if wait == 0:
-            long_wait = 1.0 + _extra_steps(k, log_stay[x])
-            if long_wait > left:
-                return x, wind, long_wait - left, s0, s1, s2, s3
-            wait = np.int64(long_wait)
-        elif wait > left:
-            return x, wind, np.float64(wait - left), s0, s1, s2, s3
+        if not carried:  # draw the wait at x (one move below: 0.15 s less cold compile)
+            c1 = rows[r + ONE]
+            if c1 == STUCK:  # m = 0: no wait is drawn
+                return x, wind, np.inf, s0, s1, s2, s3
+            draw, s0, s1, s2, s3 = next_draw(s0, s1, s2, s3)
+            k = draw >> S11
+            wait = _short_wait(k, c1, rows[r + _TWO], rows[r + _THREE])
+            if wait == 0:
+                long_wait = 1.0 + _extra_steps(k, log_stay[x])
+                if long_wait > left:
+                    return x, wind, long_wait - left, s0, s1, s2, s3
+                wait = np.int64(long_wait)
+            elif wait > left:
+                return x, wind, np.float64(wait - left), s0, s1, s2, s3
+        carried = False
         left -= wait
         x, wind, s0, s1, s2, s3 = _move(x, wind, s0, s1, s2, s3, rows[r], ring, n_sites)
 
@@ -175,7 +177,7 @@ def advance(
     Walkers go one at a time: interleaving two (both taking events until either ends its
     segment) measured the same speed as this loop (``benchmarks/throughput.py`` scene, side
     by side: 1.43x and 1.40x the kernel before the shift and the pruning). With no array
-    argument in the loop, an event costs its 52 instructions (two draws, the row's tests;
+    argument in the loop, an event costs its 51 instructions (two draws, the row's tests;
     1.9e8 events/s on one thread of the 2-core machine), not a chain of latencies that
     interleaving would overlap. One function over the blocks, with ``_run`` its only
     helper: a per-block helper, which numba optimises once more inside its caller, cost
