@@ -12,7 +12,7 @@ from ._sampling_kernels import BLOCK, fold, quench_walker, record_sample
 _TWO, _THREE, _S63 = np.uint64(2), np.uint64(3), np.uint64(63)
 
 
-#: The waits read from a site's table row (its last three words: ``_wait`` reads c_1, c_2, c_3);
+#: The waits read from a site's table row (its last three words: ``_short_wait`` reads c_1, c_2, c_3);
 #: a longer one is computed with a ``log``. A row is 4 words, so the kernel finds row x of the
 #: flattened table at ``x << 2`` (a shift where a 2-d index multiplies by the row stride).
 SHORT_WAITS = 3
