@@ -38,13 +38,27 @@ def resting_acceptance(scene, ls: Landscape) -> float:
     averaged over all the protocol's steps. Walkers spend most steps near such minima, so
     this is the acceptance that decides what rejections cost (about ``exp(-step / T)``
     on a Sinai landscape, while the plain site average stays near 1/2 at any T)."""
-    n, periodic = ls.n_sites, ls.boundary == "periodic"
-    basin = basin_weights(ls)
-    left, right = np.empty(n), np.empty(n)
     weighted, steps = 0.0, 0
     for stage in scene.protocol.stages():
-        move_probabilities(ls.energy, stage.temperature, periodic, left, right)
         k = stage.taps * stage.steps_per_tap
-        weighted += k * (basin @ (left + right))
+        weighted += k * _acceptance_at_rest(ls, stage.temperature)
         steps += k
     return weighted / steps
+
+
+#: _acceptance_at_rest of each live landscape, by temperature: every run plans with it
+#: (``estimate_seconds``), so repeated runs, an engine choice and the run that follows, or a
+#: scan's runs at one temperature share it (20 ms at 2^20 sites, 2.5 % of a rejection_free
+#: run of the throughput benchmark's scene)
+_AT_REST: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _acceptance_at_rest(ls: Landscape, temperature: float) -> float:
+    """The acceptance at rest of one temperature (see ``resting_acceptance``)."""
+    by_temperature = _AT_REST.setdefault(ls, {})
+    if temperature not in by_temperature:
+        n = ls.n_sites
+        left, right = np.empty(n), np.empty(n)
+        move_probabilities(ls.energy, temperature, ls.boundary == "periodic", left, right)
+        by_temperature[temperature] = float(basin_weights(ls) @ (left + right))
+    return by_temperature[temperature]

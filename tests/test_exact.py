@@ -298,6 +298,24 @@ def test_resting_acceptance_matches_plain_average():
     assert montecarlo.engines.resting_acceptance(scene, ls) == pytest.approx(expected, rel=1e-12)
 
 
+def test_acceptance_at_rest_computed_once_per_landscape_and_temperature():
+    import gc
+
+    from montecarlo import descent
+    ls = landscape.sinai(300, seed=5)
+    scene = Scene(landscape=ls, walkers=10, protocol=Tapping(temperature=0.5, taps=10), seed=1)
+    first = descent.resting_acceptance(scene, ls)
+    assert list(descent._AT_REST[ls]) == [0.5]
+    descent._AT_REST[ls][0.5] = 7.0  # a second run reads the stored value, not a new one
+    assert descent.resting_acceptance(scene, ls) == 7.0
+    hotter = Scene(landscape=ls, walkers=10, protocol=Tapping(temperature=2.0, taps=10), seed=1)
+    assert first < descent.resting_acceptance(hotter, ls) < 1  # another temperature: its own value
+    before = len(descent._AT_REST)
+    del ls, scene, hotter
+    gc.collect()
+    assert len(descent._AT_REST) == before - 1
+
+
 def test_basin_weights_computed_once_per_landscape_and_released_with_it():
     import gc
 
