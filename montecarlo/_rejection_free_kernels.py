@@ -122,7 +122,7 @@ def _run(x, wind, w, s0, s1, s2, s3, steps, log_stay, rows, periodic, n_sites):
     ``_short_wait``'s sign bits an event takes 51 instructions instead of 63 (reflecting;
     no conversion to float, no constants loaded), and the loop ran 1.10x as fast as with
     float waits (the kernel alone on ``benchmarks/throughput.py``'s scene, 60 alternating
-    rounds; on a ring, where the fold costs its own instructions, 0.99x: the same). A wait
+    rounds). A wait
     that outlasts the run is returned as the float ``w - left``, exactly as when all were
     floats: both are integers below 2**53 (or w is beyond, inf at a site the walker never
     leaves, and the one rounding of the difference is the same)."""
