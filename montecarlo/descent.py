@@ -10,7 +10,7 @@ from landscape import Landscape
 
 from ._exact_kernels import descent_targets, move_probabilities
 
-__all__ = ["basin_weights", "resting_acceptance"]
+__all__ = ["basin_weights", "resting_acceptance", "acceptance_at_rest"]
 
 
 #: basin_weights of each live landscape (immutable, so computed once: an engine choice and
@@ -41,19 +41,19 @@ def resting_acceptance(scene, ls: Landscape) -> float:
     weighted, steps = 0.0, 0
     for stage in scene.protocol.stages():
         k = stage.taps * stage.steps_per_tap
-        weighted += k * _acceptance_at_rest(ls, stage.temperature)
+        weighted += k * acceptance_at_rest(ls, stage.temperature)
         steps += k
     return weighted / steps
 
 
-#: _acceptance_at_rest of each live landscape, by temperature: every run plans with it
-#: (``estimate_seconds``), so repeated runs, an engine choice and the run that follows, or a
-#: scan's runs at one temperature share it (20 ms at 2^20 sites, 2.5 % of a rejection_free
-#: run of the throughput benchmark's scene)
+#: acceptance_at_rest of each live landscape, by temperature: every run plans with it
+#: (``estimate_seconds``) and rejection_free sizes its kernel calls with it, so the plan and
+#: the run, repeated runs, an engine choice, or a scan's runs at one temperature share it
+#: (20 ms at 2^20 sites, 2.5 % of a rejection_free run of the throughput benchmark's scene)
 _AT_REST: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _acceptance_at_rest(ls: Landscape, temperature: float) -> float:
+def acceptance_at_rest(ls: Landscape, temperature: float) -> float:
     """The acceptance at rest of one temperature (see ``resting_acceptance``)."""
     by_temperature = _AT_REST.setdefault(ls, {})
     if temperature not in by_temperature:

@@ -13,7 +13,7 @@ import numpy as np
 from . import _rejection_free_kernels as kernels
 from ._sampling import Sampler, in_blocks, quenched_walker_taps, walker_steps
 from ._threads import in_threads
-from .descent import basin_weights, resting_acceptance
+from .descent import acceptance_at_rest, resting_acceptance
 
 __all__ = ["RejectionFree", "MOVES_PER_SECOND", "WALKER_TAPS_PER_SECOND"]
 
@@ -29,24 +29,24 @@ WALKER_TAPS_PER_SECOND = 1.0e8
 
 class RejectionFree(Sampler):
     name = "rejection_free"
-    # log_stay and the row (move right, short waits), the basin weights (kept with the
-    # landscape; computed, with their temporaries of 32 B/site, when the run is planned) and
-    # the move probabilities each stage computes once
+    # log_stay and the row (move right, short waits), the basin weights and the move
+    # probabilities of the acceptance at rest (kept with the landscape; computed, with their
+    # temporaries of 32 B/site, when the run is planned)
     table_bytes_per_site = 8 + 32 + 8 + 8
     extra_bytes_per_walker = 8  # the pending holding time
 
     def tables(self, ls, walkers):
         table = np.empty((ls.n_sites, 1 + kernels.SHORT_WAITS), dtype=np.uint64)
-        return np.empty(ls.n_sites), table, np.empty(walkers), basin_weights(ls)
+        return np.empty(ls.n_sites), table, np.empty(walkers)
 
     def stage(self, tables, ls, temperature, periodic):
-        log_stay, table, wait, basins = tables
+        log_stay, table, wait = tables
         in_threads(kernels.tables, ls.n_sites, ls.energy, temperature, periodic, log_stay, table)
         wait[:] = -1.0  # holding times are redrawn at the new temperature (memoryless: exact)
-        return basins @ -np.expm1(log_stay)  # one draw per move: the acceptance at rest
+        return acceptance_at_rest(ls, temperature)  # one draw per move (the plan's, kept)
 
     def advance(self, tables, walkers, blocks, periodic, taps, record, steps_per_tap, quench, ls, scale, acc):
-        log_stay, table, wait, _ = tables
+        log_stay, table, wait = tables
         positions, winding, state = walkers
         # the table flattened and periodic True or None: see kernels.advance
         in_blocks(kernels.advance, blocks, positions, winding, state, wait, log_stay, table.reshape(-1),
